@@ -1,0 +1,201 @@
+//! A parallel-jaw gripper as boxes in the grasp frame (x approach, y closing, z height),
+//! the model graspnet-baseline's model-free collision detector uses.
+//!
+//! For a grasp of width `w` and depth `d` (fingertips at `x = d`):
+//! - fingers: `x ∈ [d − L, d]`, `|y| ∈ [w/2, w/2 + f]`, `|z| ≤ h/2`;
+//! - palm: `x ∈ [d − L − f, d − L]`, `|y| ≤ w/2 + f`;
+//! - approach corridor (the wrist sweeping in): `x ∈ [d − L − f − a, d − L − f]`;
+//! - closing region (what the jaws close on): `x ∈ [d − L, d]`, `|y| < w/2`;
+//!
+//! with `L` = finger length, `f` = finger width, `h` = height and `a` = approach distance.
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Error, Result};
+
+/// Dimensions of a parallel-jaw gripper, metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GripperModel {
+    /// Largest opening.
+    pub max_width: f64,
+    /// Finger thickness along the closing axis (also the palm thickness).
+    pub finger_width: f64,
+    /// Finger length along the approach, from the palm to the fingertip.
+    pub finger_length: f64,
+    /// Finger extent along the height axis.
+    pub height: f64,
+    /// Length of the corridor behind the palm that must be free for the approach.
+    pub approach_distance: f64,
+}
+
+impl Default for GripperModel {
+    fn default() -> Self {
+        Self::robotiq_2f85()
+    }
+}
+
+/// An axis-aligned box in the grasp frame.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GripperBox {
+    /// Centre, grasp frame.
+    pub center: Point3<f64>,
+    /// Half extents along x, y, z.
+    pub half_extents: Vector3<f64>,
+}
+
+impl GripperBox {
+    fn from_bounds(min: [f64; 3], max: [f64; 3]) -> Self {
+        let min = Vector3::from(min);
+        let max = Vector3::from(max);
+        Self {
+            center: Point3::from((min + max) / 2.0),
+            half_extents: (max - min) / 2.0,
+        }
+    }
+
+    /// Whether a grasp-frame point lies inside (boundary excluded).
+    pub fn contains(&self, p: &Point3<f64>) -> bool {
+        let d = p - self.center;
+        d.x.abs() < self.half_extents.x && d.y.abs() < self.half_extents.y && d.z.abs() < self.half_extents.z
+    }
+
+    /// Volume, m³.
+    pub fn volume(&self) -> f64 {
+        8.0 * self.half_extents.x * self.half_extents.y * self.half_extents.z
+    }
+}
+
+/// The gripper's parts for one grasp.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GripperBoxes {
+    /// Finger on the −y side.
+    pub left: GripperBox,
+    /// Finger on the +y side.
+    pub right: GripperBox,
+    /// Palm joining the fingers.
+    pub palm: GripperBox,
+    /// Corridor behind the palm.
+    pub approach: GripperBox,
+    /// Space between the fingers.
+    pub closing: GripperBox,
+}
+
+impl GripperBoxes {
+    /// The solid parts (fingers and palm), without the approach corridor.
+    pub fn solid(&self) -> [GripperBox; 3] {
+        [self.left, self.right, self.palm]
+    }
+}
+
+impl GripperModel {
+    /// A Robotiq 2F-85: 85 mm stroke, 22 mm wide pads, 10 mm thick fingers reaching 50 mm
+    /// past the palm; 5 cm approach corridor as graspnet-baseline's inference filter.
+    pub fn robotiq_2f85() -> Self {
+        Self {
+            max_width: 0.085,
+            finger_width: 0.01,
+            finger_length: 0.05,
+            height: 0.022,
+            approach_distance: 0.05,
+        }
+    }
+
+    /// graspnet-baseline's `ModelFreeCollisionDetector` defaults (finger width 1 cm,
+    /// length 6 cm, height 2 cm, 3 cm approach) with graspnetAPI's 10 cm maximum width.
+    pub fn graspnet_baseline() -> Self {
+        Self {
+            max_width: 0.1,
+            finger_width: 0.01,
+            finger_length: 0.06,
+            height: 0.02,
+            approach_distance: 0.03,
+        }
+    }
+
+    /// Checks that every dimension is finite and positive.
+    pub fn validate(&self) -> Result<()> {
+        let dims = [
+            ("max_width", self.max_width),
+            ("finger_width", self.finger_width),
+            ("finger_length", self.finger_length),
+            ("height", self.height),
+            ("approach_distance", self.approach_distance),
+        ];
+        for (name, v) in dims {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::invalid_argument(
+                    "gripper",
+                    format!("{name} must be finite and > 0 metres, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The gripper's boxes for opening `width` and depth `depth`, grasp frame.
+    pub fn boxes(&self, width: f64, depth: f64) -> GripperBoxes {
+        let (l, f, hh, a) = (
+            self.finger_length,
+            self.finger_width,
+            self.height / 2.0,
+            self.approach_distance,
+        );
+        let hw = width / 2.0;
+        GripperBoxes {
+            left: GripperBox::from_bounds([depth - l, -hw - f, -hh], [depth, -hw, hh]),
+            right: GripperBox::from_bounds([depth - l, hw, -hh], [depth, hw + f, hh]),
+            palm: GripperBox::from_bounds([depth - l - f, -hw - f, -hh], [depth - l, hw + f, hh]),
+            approach: GripperBox::from_bounds(
+                [depth - l - f - a, -hw - f, -hh],
+                [depth - l - f, hw + f, hh],
+            ),
+            closing: GripperBox::from_bounds([depth - l, -hw, -hh], [depth, hw, hh]),
+        }
+    }
+
+    /// Radius of a sphere around the grasp point that contains every box.
+    pub fn bounding_radius(&self, width: f64, depth: f64) -> f64 {
+        let back = self.finger_length + self.finger_width + self.approach_distance - depth;
+        let x = back.max(depth.abs());
+        let y = width / 2.0 + self.finger_width;
+        let z = self.height / 2.0;
+        (x * x + y * y + z * z).sqrt()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boxes_tile_the_gripper() {
+        let g = GripperModel::robotiq_2f85();
+        g.validate().expect("valid");
+        let b = g.boxes(0.06, 0.02);
+        // fingertips at x = depth, fingers 5 cm long
+        assert!((b.left.center.x + b.left.half_extents.x - 0.02).abs() < 1e-12);
+        assert!((2.0 * b.left.half_extents.x - 0.05).abs() < 1e-12);
+        // jaws' inner faces at ±w/2
+        assert!((b.right.center.y - b.right.half_extents.y - 0.03).abs() < 1e-12);
+        assert!(b.closing.contains(&Point3::new(0.0, 0.0, 0.0)));
+        assert!(!b.closing.contains(&Point3::new(0.0, 0.031, 0.0)));
+        assert!(b.right.contains(&Point3::new(0.0, 0.035, 0.0)));
+        assert!(b.palm.contains(&Point3::new(-0.035, 0.0, 0.0)));
+        assert!(b.approach.contains(&Point3::new(-0.06, 0.0, 0.0)));
+        let r = g.bounding_radius(0.06, 0.02);
+        for bx in [b.left, b.right, b.palm, b.approach] {
+            assert!((bx.center.coords.abs() + bx.half_extents).norm() <= r + 1e-12);
+        }
+    }
+
+    #[test]
+    fn invalid_dimensions_are_rejected() {
+        let g = GripperModel {
+            finger_length: -0.01,
+            ..GripperModel::default()
+        };
+        assert!(g.validate().is_err());
+    }
+}

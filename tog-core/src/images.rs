@@ -1,0 +1,462 @@
+//! Plain image buffers: RGB, depth (metres), binary masks and instance labels.
+//!
+//! Row-major, `index = v * width + u`. These types own their pixels and validate their
+//! size on construction, so a mismatched buffer is an `Err` at the boundary instead of a
+//! panic deep inside a detector.
+
+use crate::error::{Error, Result};
+
+fn check_len(what: &'static str, width: u32, height: u32, channels: usize, got: usize) -> Result<()> {
+    let expected = width as usize * height as usize * channels;
+    if width == 0 || height == 0 || got != expected {
+        return Err(Error::BufferLength {
+            what,
+            width,
+            height,
+            expected,
+            got,
+        });
+    }
+    Ok(())
+}
+
+/// An 8-bit RGB image.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RgbImage {
+    width: u32,
+    height: u32,
+    data: Vec<u8>,
+}
+
+impl RgbImage {
+    /// Wraps interleaved RGB bytes (`3 * width * height` of them).
+    pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self> {
+        check_len("rgb", width, height, 3, data.len())?;
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// An image filled with one colour.
+    pub fn filled(width: u32, height: u32, rgb: [u8; 3]) -> Result<Self> {
+        let data = rgb
+            .iter()
+            .copied()
+            .cycle()
+            .take(3 * width as usize * height as usize)
+            .collect();
+        Self::new(width, height, data)
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+    /// Interleaved RGB bytes.
+    pub fn as_bytes(&self) -> &[u8] {
+        &self.data
+    }
+    /// Consumes the image into its bytes.
+    pub fn into_bytes(self) -> Vec<u8> {
+        self.data
+    }
+
+    /// Colour at `(u, v)`; `None` outside the image.
+    pub fn get(&self, u: u32, v: u32) -> Option<[u8; 3]> {
+        if u >= self.width || v >= self.height {
+            return None;
+        }
+        let i = 3 * (v as usize * self.width as usize + u as usize);
+        Some([self.data[i], self.data[i + 1], self.data[i + 2]])
+    }
+
+    /// Sets the colour at `(u, v)`; ignored outside the image (drawing clips).
+    pub fn put(&mut self, u: i64, v: i64, rgb: [u8; 3]) {
+        if u < 0 || v < 0 || u >= i64::from(self.width) || v >= i64::from(self.height) {
+            return;
+        }
+        let i = 3 * (v as usize * self.width as usize + u as usize);
+        self.data[i..i + 3].copy_from_slice(&rgb);
+    }
+}
+
+/// A depth image in metres along the optical axis. `0.0` means "no reading".
+///
+/// Every stored value is finite and ≥ 0: NaN, infinite and negative readings are either
+/// rejected ([`DepthImage::new`]) or marked missing ([`DepthImage::from_metres_lossy`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DepthImage {
+    width: u32,
+    height: u32,
+    data: Vec<f32>,
+}
+
+impl DepthImage {
+    /// Wraps depth in metres, rejecting NaN, infinite or negative values with the pixel
+    /// that held them.
+    pub fn new(width: u32, height: u32, data: Vec<f32>) -> Result<Self> {
+        check_len("depth", width, height, 1, data.len())?;
+        if let Some(i) = data.iter().position(|d| !(d.is_finite() && *d >= 0.0)) {
+            return Err(Error::InvalidDepth {
+                u: (i % width as usize) as u32,
+                v: (i / width as usize) as u32,
+                value: data[i],
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// Wraps depth in metres, marking NaN, infinite and negative values as missing (0).
+    /// This is what a driver that reports holes as NaN wants.
+    pub fn from_metres_lossy(width: u32, height: u32, mut data: Vec<f32>) -> Result<Self> {
+        check_len("depth", width, height, 1, data.len())?;
+        for d in &mut data {
+            if !(d.is_finite() && *d >= 0.0) {
+                *d = 0.0;
+            }
+        }
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// From integer depth units (e.g. uint16 millimetres with `metres_per_unit = 0.001`).
+    /// Zero stays "no reading".
+    pub fn from_units(width: u32, height: u32, units: &[u16], metres_per_unit: f64) -> Result<Self> {
+        if !(metres_per_unit.is_finite() && metres_per_unit > 0.0) {
+            return Err(Error::invalid_argument(
+                "metres_per_unit",
+                format!("must be finite and > 0, got {metres_per_unit}"),
+            ));
+        }
+        check_len("depth", width, height, 1, units.len())?;
+        let data = units
+            .iter()
+            .map(|&d| (f64::from(d) * metres_per_unit) as f32)
+            .collect();
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// To integer depth units, rounded; values that do not fit in `u16` become 0 (no reading).
+    pub fn to_units(&self, metres_per_unit: f64) -> Vec<u16> {
+        self.data
+            .iter()
+            .map(|&d| {
+                let x = (f64::from(d) / metres_per_unit).round();
+                if x > 0.0 && x <= f64::from(u16::MAX) {
+                    x as u16
+                } else {
+                    0
+                }
+            })
+            .collect()
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+    /// Raw values in metres, 0 for missing.
+    pub fn as_slice(&self) -> &[f32] {
+        &self.data
+    }
+
+    /// Depth at `(u, v)` in metres; `None` outside the image or where there is no reading.
+    pub fn get(&self, u: u32, v: u32) -> Option<f32> {
+        if u >= self.width || v >= self.height {
+            return None;
+        }
+        let d = self.data[v as usize * self.width as usize + u as usize];
+        (d > 0.0).then_some(d)
+    }
+
+    /// Number of pixels with a reading.
+    pub fn valid_count(&self) -> usize {
+        self.data.iter().filter(|d| **d > 0.0).count()
+    }
+
+    /// The valid pixel nearest to `(u, v)` within a square window of `radius` pixels
+    /// (ties broken by scan order), or `None`.
+    pub fn nearest_valid(&self, u: u32, v: u32, radius: u32) -> Option<(u32, u32)> {
+        let mut best: Option<((u32, u32), u64)> = None;
+        let (u0, v0) = (u.saturating_sub(radius), v.saturating_sub(radius));
+        let u1 = (u + radius).min(self.width.saturating_sub(1));
+        let v1 = (v + radius).min(self.height.saturating_sub(1));
+        for vv in v0..=v1 {
+            for uu in u0..=u1 {
+                if self.get(uu, vv).is_some() {
+                    let du = i64::from(uu) - i64::from(u);
+                    let dv = i64::from(vv) - i64::from(v);
+                    let d2 = (du * du + dv * dv) as u64;
+                    if best.is_none_or(|(_, b)| d2 < b) {
+                        best = Some(((uu, vv), d2));
+                    }
+                }
+            }
+        }
+        best.map(|(p, _)| p)
+    }
+}
+
+/// A binary mask (true = selected).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Mask {
+    width: u32,
+    height: u32,
+    data: Vec<bool>,
+}
+
+impl Mask {
+    /// Wraps one boolean per pixel.
+    pub fn new(width: u32, height: u32, data: Vec<bool>) -> Result<Self> {
+        check_len("mask", width, height, 1, data.len())?;
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+
+    /// An all-false mask.
+    pub fn empty(width: u32, height: u32) -> Self {
+        Self {
+            width,
+            height,
+            data: vec![false; width as usize * height as usize],
+        }
+    }
+
+    /// A mask from a predicate on `(u, v)`.
+    pub fn from_fn(width: u32, height: u32, mut f: impl FnMut(u32, u32) -> bool) -> Self {
+        let mut data = Vec::with_capacity(width as usize * height as usize);
+        for v in 0..height {
+            for u in 0..width {
+                data.push(f(u, v));
+            }
+        }
+        Self {
+            width,
+            height,
+            data,
+        }
+    }
+
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    /// `(width, height)`.
+    pub fn size(&self) -> (u32, u32) {
+        (self.width, self.height)
+    }
+    /// One boolean per pixel, row-major.
+    pub fn as_slice(&self) -> &[bool] {
+        &self.data
+    }
+
+    /// Whether `(u, v)` is selected (false outside the image).
+    pub fn get(&self, u: u32, v: u32) -> bool {
+        u < self.width && v < self.height && self.data[v as usize * self.width as usize + u as usize]
+    }
+
+    /// Selects or clears `(u, v)`; ignored outside the image.
+    pub fn set(&mut self, u: u32, v: u32, on: bool) {
+        if u < self.width && v < self.height {
+            self.data[v as usize * self.width as usize + u as usize] = on;
+        }
+    }
+
+    /// Number of selected pixels.
+    pub fn count(&self) -> usize {
+        self.data.iter().filter(|b| **b).count()
+    }
+
+    /// True when no pixel is selected.
+    pub fn is_empty(&self) -> bool {
+        !self.data.iter().any(|b| *b)
+    }
+
+    /// Selected pixels in scan order.
+    pub fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        let w = self.width as usize;
+        self.data
+            .iter()
+            .enumerate()
+            .filter(|(_, b)| **b)
+            .map(move |(i, _)| ((i % w) as u32, (i / w) as u32))
+    }
+
+    /// Mean pixel of the selection, or `None` when empty.
+    pub fn centroid(&self) -> Option<(f64, f64)> {
+        let (mut su, mut sv, mut n) = (0.0, 0.0, 0usize);
+        for (u, v) in self.pixels() {
+            su += f64::from(u);
+            sv += f64::from(v);
+            n += 1;
+        }
+        (n > 0).then(|| (su / n as f64, sv / n as f64))
+    }
+
+    /// Pixels that are selected and have a selected-to-unselected 4-neighbour (or touch the
+    /// image border).
+    pub fn boundary(&self) -> Mask {
+        Mask::from_fn(self.width, self.height, |u, v| {
+            self.get(u, v)
+                && (u == 0
+                    || v == 0
+                    || u + 1 == self.width
+                    || v + 1 == self.height
+                    || !self.get(u - 1, v)
+                    || !self.get(u + 1, v)
+                    || !self.get(u, v - 1)
+                    || !self.get(u, v + 1))
+        })
+    }
+}
+
+/// An instance label image: `0` for background, `id + 1` for object `id`
+/// (GraspNet-1Billion's `label/%04d.png` convention).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LabelImage {
+    width: u32,
+    height: u32,
+    data: Vec<u16>,
+}
+
+impl LabelImage {
+    /// Wraps one label per pixel.
+    pub fn new(width: u32, height: u32, data: Vec<u16>) -> Result<Self> {
+        check_len("label", width, height, 1, data.len())?;
+        Ok(Self {
+            width,
+            height,
+            data,
+        })
+    }
+    /// Width in pixels.
+    pub fn width(&self) -> u32 {
+        self.width
+    }
+    /// Height in pixels.
+    pub fn height(&self) -> u32 {
+        self.height
+    }
+    /// Labels, row-major.
+    pub fn as_slice(&self) -> &[u16] {
+        &self.data
+    }
+    /// Label at `(u, v)`, `None` outside.
+    pub fn get(&self, u: u32, v: u32) -> Option<u16> {
+        (u < self.width && v < self.height)
+            .then(|| self.data[v as usize * self.width as usize + u as usize])
+    }
+    /// Mask of the pixels that show object `id` (label `id + 1`).
+    pub fn mask_of(&self, id: u16) -> Mask {
+        let label = id + 1;
+        Mask {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().map(|&l| l == label).collect(),
+        }
+    }
+    /// Number of pixels showing object `id`.
+    pub fn count_of(&self, id: u16) -> usize {
+        let label = id + 1;
+        self.data.iter().filter(|&&l| l == label).count()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buffers_of_the_wrong_length_are_rejected() {
+        assert!(matches!(
+            RgbImage::new(4, 4, vec![0; 47]),
+            Err(Error::BufferLength { expected: 48, got: 47, .. })
+        ));
+        assert!(DepthImage::new(4, 4, vec![0.5; 15]).is_err());
+        assert!(Mask::new(0, 4, vec![]).is_err());
+    }
+
+    #[test]
+    fn nan_depth_is_an_error_naming_the_pixel() {
+        let mut d = vec![0.5f32; 16];
+        d[6] = f32::NAN;
+        match DepthImage::new(4, 4, d.clone()) {
+            Err(Error::InvalidDepth { u: 2, v: 1, value }) => assert!(value.is_nan()),
+            other => panic!("expected InvalidDepth at (2, 1), got {other:?}"),
+        }
+        d[7] = -1.0;
+        d[8] = f32::INFINITY;
+        let lossy = DepthImage::from_metres_lossy(4, 4, d).expect("lossy accepts");
+        assert_eq!(lossy.get(2, 1), None);
+        assert_eq!(lossy.get(3, 1), None);
+        assert_eq!(lossy.get(0, 2), None);
+        assert_eq!(lossy.valid_count(), 13);
+    }
+
+    #[test]
+    fn units_round_trip() {
+        let mm: Vec<u16> = (0..16).map(|i| i * 100).collect();
+        let d = DepthImage::from_units(4, 4, &mm, 0.001).expect("valid");
+        assert_eq!(d.get(0, 0), None);
+        assert!((d.get(1, 0).expect("valid") - 0.1).abs() < 1e-6);
+        assert_eq!(d.to_units(0.001), mm);
+    }
+
+    #[test]
+    fn nearest_valid_searches_a_window() {
+        let mut data = vec![0.0f32; 100];
+        data[5 * 10 + 7] = 1.0;
+        let d = DepthImage::new(10, 10, data).expect("valid");
+        assert_eq!(d.nearest_valid(5, 5, 2), Some((7, 5)));
+        assert_eq!(d.nearest_valid(5, 5, 1), None);
+        assert_eq!(d.nearest_valid(9, 9, 3), None);
+    }
+
+    #[test]
+    fn mask_helpers() {
+        let m = Mask::from_fn(5, 5, |u, v| (1..4).contains(&u) && (1..4).contains(&v));
+        assert_eq!(m.count(), 9);
+        assert_eq!(m.centroid(), Some((2.0, 2.0)));
+        assert_eq!(m.boundary().count(), 8);
+        assert!(Mask::empty(3, 3).is_empty());
+        let l = LabelImage::new(2, 1, vec![0, 3]).expect("valid");
+        assert_eq!(l.mask_of(2).count(), 1);
+        assert_eq!(l.count_of(0), 0);
+    }
+}

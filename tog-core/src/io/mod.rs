@@ -1,0 +1,9 @@
+//! File formats: graspnet `.npy` grasp arrays, frame folders (PNG + JSON) and grasp
+//! overlays.
+
+pub mod frame_folder;
+pub mod npy;
+pub mod overlay;
+
+pub use frame_folder::{CameraJson, read_frame_folder, write_frame_folder};
+pub use overlay::{OverlayStyle, draw_grasps, write_png};

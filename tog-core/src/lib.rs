@@ -1,0 +1,46 @@
+#![doc = include_str!("../README.md")]
+
+pub mod antipodal;
+pub mod camera;
+pub mod cloud;
+pub mod collision;
+#[cfg(feature = "conformance")]
+pub mod conformance;
+pub mod detector;
+pub mod error;
+pub mod frame;
+pub mod geometry;
+pub mod grasp;
+pub mod gripper;
+pub mod images;
+pub mod io;
+pub mod nms;
+pub mod patch;
+pub mod registry;
+pub mod target;
+pub mod voxel;
+
+pub use nalgebra;
+
+pub use antipodal::{AntipodalConfig, AntipodalDetector};
+pub use camera::CameraIntrinsics;
+pub use cloud::PointCloud;
+pub use collision::{CollisionFilter, CollisionParams, CollisionReport};
+pub use detector::GraspDetector;
+pub use error::{Error, Result};
+pub use frame::RgbdFrame;
+pub use grasp::{Grasp, GraspSet};
+pub use gripper::GripperModel;
+pub use images::{DepthImage, LabelImage, Mask, RgbImage};
+pub use nms::NmsParams;
+pub use patch::{PatchBatch, PatchParams, crop_patches};
+pub use target::Target;
+
+/// The types most programs need.
+pub mod prelude {
+    pub use crate::{
+        AntipodalDetector, CameraIntrinsics, Error, Grasp, GraspDetector, GraspSet, GripperModel, Mask,
+        NmsParams, PointCloud, Result, RgbdFrame, Target,
+    };
+    pub use nalgebra::{Isometry3, Point3, Vector3};
+}

@@ -1,0 +1,138 @@
+//! Voxel downsampling and a uniform-grid spatial hash for radius queries.
+
+use std::collections::HashMap;
+
+use nalgebra::Point3;
+
+fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
+    (
+        (p.x / size).floor() as i64,
+        (p.y / size).floor() as i64,
+        (p.z / size).floor() as i64,
+    )
+}
+
+/// Replaces the points of every occupied voxel of edge `size` metres by their centroid
+/// (Open3D's `voxel_down_sample`). The output is ordered by voxel index, so it does not
+/// depend on the input order.
+pub fn voxel_downsample(points: &[Point3<f64>], size: f64) -> Vec<Point3<f64>> {
+    let mut cells: HashMap<(i64, i64, i64), (nalgebra::Vector3<f64>, usize)> = HashMap::new();
+    for p in points {
+        let e = cells.entry(cell_of(p, size)).or_insert((nalgebra::Vector3::zeros(), 0));
+        e.0 += p.coords;
+        e.1 += 1;
+    }
+    let mut out: Vec<((i64, i64, i64), Point3<f64>)> = cells
+        .into_iter()
+        .map(|(k, (sum, n))| (k, Point3::from(sum / n as f64)))
+        .collect();
+    out.sort_by_key(|(k, _)| *k);
+    out.into_iter().map(|(_, p)| p).collect()
+}
+
+/// Indices of one representative point per voxel (the first in input order), in input
+/// order. Keeps per-point attributes (normals, pixels) attached, unlike
+/// [`voxel_downsample`].
+pub fn voxel_representatives(points: &[Point3<f64>], size: f64) -> Vec<usize> {
+    let mut seen = std::collections::HashSet::new();
+    (0..points.len())
+        .filter(|&i| seen.insert(cell_of(&points[i], size)))
+        .collect()
+}
+
+/// A uniform grid over a point set for "which points lie within r of q" queries.
+#[derive(Clone, Debug)]
+pub struct SpatialHash {
+    cell: f64,
+    points: Vec<Point3<f64>>,
+    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+}
+
+impl SpatialHash {
+    /// Indexes `points` with cells of edge `cell` metres (pick about the query radius).
+    pub fn new(points: Vec<Point3<f64>>, cell: f64) -> Self {
+        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        for (i, p) in points.iter().enumerate() {
+            cells.entry(cell_of(p, cell)).or_default().push(i as u32);
+        }
+        Self {
+            cell,
+            points,
+            cells,
+        }
+    }
+
+    /// The indexed points.
+    pub fn points(&self) -> &[Point3<f64>] {
+        &self.points
+    }
+
+    /// Calls `f(index, point)` for every point within `radius` of `q`.
+    pub fn for_each_within(&self, q: &Point3<f64>, radius: f64, mut f: impl FnMut(usize, &Point3<f64>)) {
+        let lo = cell_of(&(q - nalgebra::Vector3::repeat(radius)), self.cell);
+        let hi = cell_of(&(q + nalgebra::Vector3::repeat(radius)), self.cell);
+        let r2 = radius * radius;
+        for x in lo.0..=hi.0 {
+            for y in lo.1..=hi.1 {
+                for z in lo.2..=hi.2 {
+                    if let Some(ids) = self.cells.get(&(x, y, z)) {
+                        for &i in ids {
+                            let p = &self.points[i as usize];
+                            if (p - q).norm_squared() <= r2 {
+                                f(i as usize, p);
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Indices of the points within `radius` of `q`, ascending.
+    pub fn within(&self, q: &Point3<f64>, radius: f64) -> Vec<usize> {
+        let mut out = Vec::new();
+        self.for_each_within(q, radius, |i, _| out.push(i));
+        out.sort_unstable();
+        out
+    }
+
+    /// Distance from `q` to the nearest indexed point within `max_radius`, if any.
+    pub fn nearest_distance(&self, q: &Point3<f64>, max_radius: f64) -> Option<f64> {
+        let mut best = f64::INFINITY;
+        self.for_each_within(q, max_radius, |_, p| best = best.min((p - q).norm()));
+        best.is_finite().then_some(best)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downsample_averages_per_voxel() {
+        let pts = vec![
+            Point3::new(0.001, 0.001, 0.001),
+            Point3::new(0.003, 0.003, 0.003),
+            Point3::new(0.011, 0.0, 0.0),
+        ];
+        let d = voxel_downsample(&pts, 0.01);
+        assert_eq!(d.len(), 2);
+        assert!((d[0] - Point3::new(0.002, 0.002, 0.002)).norm() < 1e-12);
+        assert_eq!(voxel_representatives(&pts, 0.01), vec![0, 2]);
+    }
+
+    #[test]
+    fn radius_queries_match_brute_force() {
+        let pts: Vec<Point3<f64>> = (0..500)
+            .map(|i| {
+                let t = i as f64 * 0.37;
+                Point3::new(t.sin() * 0.1, (t * 1.3).cos() * 0.1, (t * 0.7).sin() * 0.1)
+            })
+            .collect();
+        let h = SpatialHash::new(pts.clone(), 0.02);
+        let q = Point3::new(0.01, -0.02, 0.03);
+        let brute: Vec<usize> = (0..pts.len()).filter(|&i| (pts[i] - q).norm() <= 0.05).collect();
+        assert_eq!(h.within(&q, 0.05), brute);
+        assert!(h.nearest_distance(&Point3::new(5.0, 5.0, 5.0), 0.1).is_none());
+    }
+}
