@@ -128,9 +128,7 @@ impl CameraIntrinsics {
 
     /// The 3×3 camera matrix `K`.
     pub fn matrix(&self) -> Matrix3<f64> {
-        Matrix3::new(
-            self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0,
-        )
+        Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)
     }
 
     /// Projects a point in the camera frame to continuous pixel coordinates.

@@ -56,7 +56,8 @@ impl PointCloud {
                     continue;
                 }
                 if let Some(p) = frame.point_at(u, v) {
-                    cloud.lookup[v as usize * width as usize + u as usize] = cloud.points.len() as u32;
+                    cloud.lookup[v as usize * width as usize + u as usize] =
+                        cloud.points.len() as u32;
                     cloud.points.push(p);
                     cloud
                         .colors
@@ -111,10 +112,10 @@ impl PointCloud {
         let max2 = max_dist * max_dist;
         for vv in v.saturating_sub(r)..=(v + r).min(self.height - 1) {
             for uu in u.saturating_sub(r)..=(u + r).min(self.width - 1) {
-                if let Some(j) = self.index_at(uu, vv) {
-                    if (self.points[j] - p).norm_squared() <= max2 {
-                        out.push(j);
-                    }
+                if let Some(j) = self.index_at(uu, vv)
+                    && (self.points[j] - p).norm_squared() <= max2
+                {
+                    out.push(j);
                 }
             }
         }
@@ -209,6 +210,9 @@ mod tests {
         let f = plane_frame();
         assert!(PointCloud::from_frame_masked(&f, &Mask::empty(3, 3)).is_err());
         let m = Mask::from_fn(32, 24, |u, _| u < 4);
-        assert_eq!(PointCloud::from_frame_masked(&f, &m).expect("ok").len(), 4 * 24 - 1);
+        assert_eq!(
+            PointCloud::from_frame_masked(&f, &m).expect("ok").len(),
+            4 * 24 - 1
+        );
     }
 }

@@ -57,7 +57,9 @@ pub enum Error {
     },
 
     /// A pixel coordinate lies outside the image.
-    #[error("pixel ({u}, {v}) is outside the {width}x{height} image; pixel coordinates run from (0, 0) to (width - 1, height - 1)")]
+    #[error(
+        "pixel ({u}, {v}) is outside the {width}x{height} image; pixel coordinates run from (0, 0) to (width - 1, height - 1)"
+    )]
     PixelOutOfBounds {
         /// Column that was asked for.
         u: f64,

@@ -112,7 +112,11 @@ mod tests {
         let rgb = RgbImage::filled(16, 12, [0, 0, 0]).expect("valid");
         let depth = DepthImage::new(16, 11, vec![1.0; 16 * 11]).expect("valid");
         match RgbdFrame::new(rgb.clone(), depth, k()) {
-            Err(Error::SizeMismatch { what: "depth", expected: (16, 12), got: (16, 11) }) => {}
+            Err(Error::SizeMismatch {
+                what: "depth",
+                expected: (16, 12),
+                got: (16, 11),
+            }) => {}
             other => panic!("expected depth size mismatch, got {other:?}"),
         }
         let small = RgbImage::filled(8, 12, [0, 0, 0]).expect("valid");
@@ -128,9 +132,16 @@ mod tests {
         let rgb = RgbImage::filled(16, 12, [0, 0, 0]).expect("valid");
         let mut d = vec![0.0; 16 * 12];
         d[3 * 16 + 3] = 0.8;
-        let frame = RgbdFrame::new(rgb, DepthImage::new(16, 12, d).expect("valid"), k()).expect("valid");
-        assert!(matches!(frame.point_near(-3.0, 2.0, 2), Err(Error::PixelOutOfBounds { .. })));
-        assert!(matches!(frame.point_near(12.0, 10.0, 2), Err(Error::NoValidDepth { .. })));
+        let frame =
+            RgbdFrame::new(rgb, DepthImage::new(16, 12, d).expect("valid"), k()).expect("valid");
+        assert!(matches!(
+            frame.point_near(-3.0, 2.0, 2),
+            Err(Error::PixelOutOfBounds { .. })
+        ));
+        assert!(matches!(
+            frame.point_near(12.0, 10.0, 2),
+            Err(Error::NoValidDepth { .. })
+        ));
         let ((u, v), p) = frame.point_near(4.0, 4.0, 2).expect("found");
         assert_eq!((u, v), (3, 3));
         assert!((p.z - 0.8).abs() < 1e-6);

@@ -53,7 +53,10 @@ pub fn look_at(eye: &Point3<f64>, target: &Point3<f64>) -> Isometry3<f64> {
     let x = z.cross(&up).try_normalize(1e-9).unwrap_or_else(Vector3::x);
     let y = z.cross(&x);
     let r = Rotation3::from_basis_unchecked(&[x, y, z]);
-    Isometry3::from_parts(Translation3::from(eye.coords), UnitQuaternion::from_rotation_matrix(&r))
+    Isometry3::from_parts(
+        Translation3::from(eye.coords),
+        UnitQuaternion::from_rotation_matrix(&r),
+    )
 }
 
 #[cfg(test)]

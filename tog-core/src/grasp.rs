@@ -203,7 +203,7 @@ impl GraspSet {
 
     /// Reads a flat row-major `(N, 17)` array.
     pub fn from_array(values: &[f64]) -> Result<Self> {
-        if values.len() % GRASP_ROW_LEN != 0 {
+        if !values.len().is_multiple_of(GRASP_ROW_LEN) {
             return Err(Error::InvalidGraspArray {
                 reason: format!(
                     "{} values do not make rows of 17 (graspnet arrays are (N, 17))",
@@ -263,7 +263,9 @@ impl GraspSet {
     }
     /// The best grasp by score, if any.
     pub fn best(&self) -> Option<&Grasp> {
-        self.grasps.iter().max_by(|a, b| a.score.total_cmp(&b.score))
+        self.grasps
+            .iter()
+            .max_by(|a, b| a.score.total_cmp(&b.score))
     }
 
     /// Sorts by score, best first (stable: equal scores keep their order).
@@ -351,12 +353,7 @@ pub(crate) mod tests {
 
     /// A random proper rotation from a random unit quaternion.
     pub(crate) fn arb_rotation() -> impl Strategy<Value = Matrix3<f64>> {
-        (
-            -1.0f64..1.0,
-            -1.0f64..1.0,
-            -1.0f64..1.0,
-            -1.0f64..1.0,
-        )
+        (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0)
             .prop_filter("non-degenerate quaternion", |(w, x, y, z)| {
                 w * w + x * x + y * y + z * z > 1e-3
             })
@@ -376,15 +373,17 @@ pub(crate) mod tests {
             proptest::array::uniform3(-1.0f64..1.0),
             -1i32..100,
         )
-            .prop_map(|(score, width, height, depth, rotation, t, object_id)| Grasp {
-                score,
-                width,
-                height,
-                depth,
-                rotation,
-                translation: Vector3::from(t),
-                object_id,
-            })
+            .prop_map(
+                |(score, width, height, depth, rotation, t, object_id)| Grasp {
+                    score,
+                    width,
+                    height,
+                    depth,
+                    rotation,
+                    translation: Vector3::from(t),
+                    object_id,
+                },
+            )
     }
 
     proptest! {
@@ -439,14 +438,17 @@ pub(crate) mod tests {
         .expect("valid axes");
         let mut row = g.to_row();
         row[5] = 2.0;
-        assert!(matches!(Grasp::from_row(&row), Err(Error::InvalidGraspArray { .. })));
+        assert!(matches!(
+            Grasp::from_row(&row),
+            Err(Error::InvalidGraspArray { .. })
+        ));
         let mut row = g.to_row();
         row[14] = f64::NAN;
         assert!(Grasp::from_row(&row).is_err());
         let mut row = g.to_row();
         // a reflection (det = -1)
-        for i in 10..13 {
-            row[i] = -row[i];
+        for x in &mut row[10..13] {
+            *x = -*x;
         }
         assert!(Grasp::from_row(&row).is_err());
         let mut row = g.to_row();
@@ -459,14 +461,24 @@ pub(crate) mod tests {
 
     #[test]
     fn sort_and_top_k() {
-        let base = Grasp::from_axes(&Point3::origin(), &Vector3::z(), &Vector3::x(), 0.05, 0.02, 0.0)
-            .expect("valid");
+        let base = Grasp::from_axes(
+            &Point3::origin(),
+            &Vector3::z(),
+            &Vector3::x(),
+            0.05,
+            0.02,
+            0.0,
+        )
+        .expect("valid");
         let set: GraspSet = [0.3, 0.9, 0.1, 0.5]
             .iter()
             .map(|&s| Grasp { score: s, ..base })
             .collect();
         let top = set.top_k(2);
-        assert_eq!(top.iter().map(|g| g.score).collect::<Vec<_>>(), vec![0.9, 0.5]);
+        assert_eq!(
+            top.iter().map(|g| g.score).collect::<Vec<_>>(),
+            vec![0.9, 0.5]
+        );
         assert_eq!(set.best().map(|g| g.score), Some(0.9));
         assert_eq!(set.top_k(10).len(), 4);
     }

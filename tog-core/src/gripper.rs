@@ -58,7 +58,9 @@ impl GripperBox {
     /// Whether a grasp-frame point lies inside (boundary excluded).
     pub fn contains(&self, p: &Point3<f64>) -> bool {
         let d = p - self.center;
-        d.x.abs() < self.half_extents.x && d.y.abs() < self.half_extents.y && d.z.abs() < self.half_extents.z
+        d.x.abs() < self.half_extents.x
+            && d.y.abs() < self.half_extents.y
+            && d.z.abs() < self.half_extents.z
     }
 
     /// Volume, m³.
@@ -82,7 +84,28 @@ pub struct GripperBoxes {
     pub closing: GripperBox,
 }
 
+impl GripperBox {
+    /// The box grown by `margin` on every side.
+    pub fn inflated(&self, margin: f64) -> Self {
+        Self {
+            center: self.center,
+            half_extents: self.half_extents.add_scalar(margin),
+        }
+    }
+}
+
 impl GripperBoxes {
+    /// Every part grown by `margin` on every side (the closing region unchanged).
+    pub fn inflated(&self, margin: f64) -> Self {
+        Self {
+            left: self.left.inflated(margin),
+            right: self.right.inflated(margin),
+            palm: self.palm.inflated(margin),
+            approach: self.approach.inflated(margin),
+            closing: self.closing,
+        }
+    }
+
     /// The solid parts (fingers and palm), without the approach corridor.
     pub fn solid(&self) -> [GripperBox; 3] {
         [self.left, self.right, self.palm]

@@ -6,7 +6,13 @@
 
 use crate::error::{Error, Result};
 
-fn check_len(what: &'static str, width: u32, height: u32, channels: usize, got: usize) -> Result<()> {
+fn check_len(
+    what: &'static str,
+    width: u32,
+    height: u32,
+    channels: usize,
+    got: usize,
+) -> Result<()> {
     let expected = width as usize * height as usize * channels;
     if width == 0 || height == 0 || got != expected {
         return Err(Error::BufferLength {
@@ -138,7 +144,12 @@ impl DepthImage {
 
     /// From integer depth units (e.g. uint16 millimetres with `metres_per_unit = 0.001`).
     /// Zero stays "no reading".
-    pub fn from_units(width: u32, height: u32, units: &[u16], metres_per_unit: f64) -> Result<Self> {
+    pub fn from_units(
+        width: u32,
+        height: u32,
+        units: &[u16],
+        metres_per_unit: f64,
+    ) -> Result<Self> {
         if !(metres_per_unit.is_finite() && metres_per_unit > 0.0) {
             return Err(Error::invalid_argument(
                 "metres_per_unit",
@@ -288,7 +299,9 @@ impl Mask {
 
     /// Whether `(u, v)` is selected (false outside the image).
     pub fn get(&self, u: u32, v: u32) -> bool {
-        u < self.width && v < self.height && self.data[v as usize * self.width as usize + u as usize]
+        u < self.width
+            && v < self.height
+            && self.data[v as usize * self.width as usize + u as usize]
     }
 
     /// Selects or clears `(u, v)`; ignored outside the image.
@@ -406,7 +419,11 @@ mod tests {
     fn buffers_of_the_wrong_length_are_rejected() {
         assert!(matches!(
             RgbImage::new(4, 4, vec![0; 47]),
-            Err(Error::BufferLength { expected: 48, got: 47, .. })
+            Err(Error::BufferLength {
+                expected: 48,
+                got: 47,
+                ..
+            })
         ));
         assert!(DepthImage::new(4, 4, vec![0.5; 15]).is_err());
         assert!(Mask::new(0, 4, vec![]).is_err());

@@ -16,6 +16,7 @@ pub mod images;
 pub mod io;
 pub mod nms;
 pub mod patch;
+pub mod plane;
 pub mod registry;
 pub mod target;
 pub mod voxel;
@@ -34,13 +35,14 @@ pub use gripper::GripperModel;
 pub use images::{DepthImage, LabelImage, Mask, RgbImage};
 pub use nms::NmsParams;
 pub use patch::{PatchBatch, PatchParams, crop_patches};
+pub use plane::{Plane, PlaneParams, fit_dominant_plane};
 pub use target::Target;
 
 /// The types most programs need.
 pub mod prelude {
     pub use crate::{
-        AntipodalDetector, CameraIntrinsics, Error, Grasp, GraspDetector, GraspSet, GripperModel, Mask,
-        NmsParams, PointCloud, Result, RgbdFrame, Target,
+        AntipodalDetector, CameraIntrinsics, Error, Grasp, GraspDetector, GraspSet, GripperModel,
+        Mask, NmsParams, PointCloud, Result, RgbdFrame, Target,
     };
     pub use nalgebra::{Isometry3, Point3, Vector3};
 }

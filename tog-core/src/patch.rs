@@ -75,8 +75,15 @@ impl PatchBatch {
 }
 
 /// Crops one patch per centre. Centres must be finite and in front of the camera.
-pub fn crop_patches(frame: &RgbdFrame, centers: &[Point3<f64>], params: &PatchParams) -> Result<PatchBatch> {
-    if params.size == 0 || !(params.window > 0.0 && params.window.is_finite()) || !(params.xyz_scale > 0.0) {
+pub fn crop_patches(
+    frame: &RgbdFrame,
+    centers: &[Point3<f64>],
+    params: &PatchParams,
+) -> Result<PatchBatch> {
+    if params.size == 0
+        || !(params.window > 0.0 && params.window.is_finite())
+        || !(params.xyz_scale.is_finite() && params.xyz_scale > 0.0)
+    {
         return Err(Error::invalid_argument(
             "patch params",
             format!("size, window and xyz_scale must be > 0, got {params:?}"),
@@ -165,11 +172,20 @@ mod tests {
         for i in 0..s {
             for j in 0..s {
                 assert!(p.is_valid(0, i, j));
-                assert!(p.at(0, 5, i, j).abs() < 1e-6, "Z must be 0 on a fronto-parallel plane");
+                assert!(
+                    p.at(0, 5, i, j).abs() < 1e-6,
+                    "Z must be 0 on a fronto-parallel plane"
+                );
                 let x = ((j as f64 + 0.5) / s as f64 - 0.5) * 0.20 / 0.06;
                 let y = ((i as f64 + 0.5) / s as f64 - 0.5) * 0.20 / 0.06;
-                assert!((f64::from(p.at(0, 3, i, j)) - x).abs() < tol, "X at ({i},{j})");
-                assert!((f64::from(p.at(0, 4, i, j)) - y).abs() < tol, "Y at ({i},{j})");
+                assert!(
+                    (f64::from(p.at(0, 3, i, j)) - x).abs() < tol,
+                    "X at ({i},{j})"
+                );
+                assert!(
+                    (f64::from(p.at(0, 4, i, j)) - y).abs() < tol,
+                    "Y at ({i},{j})"
+                );
                 assert!((p.at(0, 1, i, j) - 128.0 / 255.0).abs() < 1e-6);
             }
         }
@@ -182,8 +198,18 @@ mod tests {
         let near = plane(0.4);
         let far = plane(0.8);
         let k = *near.intrinsics();
-        let pn = crop_patches(&near, &[k.deproject(320.0, 240.0, 0.4)], &PatchParams::default()).expect("ok");
-        let pf = crop_patches(&far, &[k.deproject(320.0, 240.0, 0.8)], &PatchParams::default()).expect("ok");
+        let pn = crop_patches(
+            &near,
+            &[k.deproject(320.0, 240.0, 0.4)],
+            &PatchParams::default(),
+        )
+        .expect("ok");
+        let pf = crop_patches(
+            &far,
+            &[k.deproject(320.0, 240.0, 0.8)],
+            &PatchParams::default(),
+        )
+        .expect("ok");
         // same metric extent regardless of depth
         assert!((pn.at(0, 3, 0, 63) - pf.at(0, 3, 0, 63)).abs() < 0.02);
         // but the far patch covers fewer image columns: the red channel (column / 3) spans less
@@ -204,6 +230,13 @@ mod tests {
         assert_eq!(p.at(0, 5, 0, 0), 0.0);
         assert!(p.is_valid(0, 63, 63));
         assert!(crop_patches(&f, &[Point3::new(0.0, 0.0, -1.0)], &PatchParams::default()).is_err());
-        assert!(crop_patches(&f, &[Point3::new(f64::NAN, 0.0, 1.0)], &PatchParams::default()).is_err());
+        assert!(
+            crop_patches(
+                &f,
+                &[Point3::new(f64::NAN, 0.0, 1.0)],
+                &PatchParams::default()
+            )
+            .is_err()
+        );
     }
 }

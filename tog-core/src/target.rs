@@ -83,7 +83,11 @@ impl Target {
                 "the target mask selects no pixel; give the guidance a cue on a visible object",
             ));
         }
-        if !self.mask.pixels().any(|(u, v)| frame.depth().get(u, v).is_some()) {
+        if !self
+            .mask
+            .pixels()
+            .any(|(u, v)| frame.depth().get(u, v).is_some())
+        {
             return Err(Error::empty_target(format!(
                 "none of the {} mask pixels has a depth reading",
                 self.mask.count()

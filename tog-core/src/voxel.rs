@@ -18,7 +18,9 @@ fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
 pub fn voxel_downsample(points: &[Point3<f64>], size: f64) -> Vec<Point3<f64>> {
     let mut cells: HashMap<(i64, i64, i64), (nalgebra::Vector3<f64>, usize)> = HashMap::new();
     for p in points {
-        let e = cells.entry(cell_of(p, size)).or_insert((nalgebra::Vector3::zeros(), 0));
+        let e = cells
+            .entry(cell_of(p, size))
+            .or_insert((nalgebra::Vector3::zeros(), 0));
         e.0 += p.coords;
         e.1 += 1;
     }
@@ -68,7 +70,12 @@ impl SpatialHash {
     }
 
     /// Calls `f(index, point)` for every point within `radius` of `q`.
-    pub fn for_each_within(&self, q: &Point3<f64>, radius: f64, mut f: impl FnMut(usize, &Point3<f64>)) {
+    pub fn for_each_within(
+        &self,
+        q: &Point3<f64>,
+        radius: f64,
+        mut f: impl FnMut(usize, &Point3<f64>),
+    ) {
         let lo = cell_of(&(q - nalgebra::Vector3::repeat(radius)), self.cell);
         let hi = cell_of(&(q + nalgebra::Vector3::repeat(radius)), self.cell);
         let r2 = radius * radius;
@@ -131,8 +138,13 @@ mod tests {
             .collect();
         let h = SpatialHash::new(pts.clone(), 0.02);
         let q = Point3::new(0.01, -0.02, 0.03);
-        let brute: Vec<usize> = (0..pts.len()).filter(|&i| (pts[i] - q).norm() <= 0.05).collect();
+        let brute: Vec<usize> = (0..pts.len())
+            .filter(|&i| (pts[i] - q).norm() <= 0.05)
+            .collect();
         assert_eq!(h.within(&q, 0.05), brute);
-        assert!(h.nearest_distance(&Point3::new(5.0, 5.0, 5.0), 0.1).is_none());
+        assert!(
+            h.nearest_distance(&Point3::new(5.0, 5.0, 5.0), 0.1)
+                .is_none()
+        );
     }
 }

@@ -15,13 +15,12 @@
 //! ```
 
 use nalgebra::{Point3, Unit, Vector3};
-use tog_core::conformance::fixture::FixtureScene;
 use tog_core::{Error, Mask};
 
 use crate::cue::{Cue, representative_cues};
 use crate::guidance::Guidance;
 
-pub use tog_core::conformance::fixture::fixture_scene;
+pub use tog_core::conformance::fixture::{FixtureScene, fixture_scene};
 
 /// Fraction of a target's seeds that must lie on the intended object.
 pub const SEEDS_ON_OBJECT_FRACTION: f64 = 0.8;
@@ -62,10 +61,20 @@ pub fn locates_accepted_cues(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue
         let t = g
             .locate(&scene.frame, &cue)
             .unwrap_or_else(|e| panic!("{}: locate({cue:?}) failed on the fixture: {e}", g.name()));
-        assert_eq!(t.mask.size(), scene.frame.size(), "{}: mask size for {cue:?}", g.name());
+        assert_eq!(
+            t.mask.size(),
+            scene.frame.size(),
+            "{}: mask size for {cue:?}",
+            g.name()
+        );
         assert!(!t.mask.is_empty(), "{}: empty mask for {cue:?}", g.name());
         assert!(!t.seeds.is_empty(), "{}: no seeds for {cue:?}", g.name());
-        assert!((0.0..=1.0).contains(&t.confidence), "{}: confidence {} outside [0, 1]", g.name(), t.confidence);
+        assert!(
+            (0.0..=1.0).contains(&t.confidence),
+            "{}: confidence {} outside [0, 1]",
+            g.name(),
+            t.confidence
+        );
     }
 }
 
@@ -73,11 +82,13 @@ pub fn locates_accepted_cues(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue
 pub fn targets_inside_image(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue]) {
     let k = scene.frame.intrinsics();
     for cue in accepted(g, cues) {
-        let t = g.locate(&scene.frame, &cue).unwrap_or_else(|e| panic!("{}: {e}", g.name()));
+        let t = g
+            .locate(&scene.frame, &cue)
+            .unwrap_or_else(|e| panic!("{}: {e}", g.name()));
         for s in &t.seeds {
-            let uv = k
-                .project(s)
-                .unwrap_or_else(|| panic!("{}: seed {s:?} for {cue:?} is behind the camera", g.name()));
+            let uv = k.project(s).unwrap_or_else(|| {
+                panic!("{}: seed {s:?} for {cue:?} is behind the camera", g.name())
+            });
             assert!(
                 k.pixel(uv.x, uv.y).is_some(),
                 "{}: seed {s:?} for {cue:?} projects outside the image at {uv:?}",
@@ -92,14 +103,20 @@ pub fn targets_inside_image(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue]
 pub fn seeds_on_valid_depth(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue]) {
     let k = scene.frame.intrinsics();
     for cue in accepted(g, cues) {
-        let t = g.locate(&scene.frame, &cue).unwrap_or_else(|e| panic!("{}: {e}", g.name()));
+        let t = g
+            .locate(&scene.frame, &cue)
+            .unwrap_or_else(|e| panic!("{}: {e}", g.name()));
         for s in &t.seeds {
             let uv = k.project(s).expect("checked by targets_inside_image");
-            let (u, v) = k.pixel(uv.x, uv.y).expect("checked by targets_inside_image");
-            let p = scene
-                .frame
-                .point_at(u, v)
-                .unwrap_or_else(|| panic!("{}: seed {s:?} for {cue:?} lands on a pixel without depth", g.name()));
+            let (u, v) = k
+                .pixel(uv.x, uv.y)
+                .expect("checked by targets_inside_image");
+            let p = scene.frame.point_at(u, v).unwrap_or_else(|| {
+                panic!(
+                    "{}: seed {s:?} for {cue:?} lands on a pixel without depth",
+                    g.name()
+                )
+            });
             assert!(
                 (p - s).norm() < 0.01,
                 "{}: seed {s:?} for {cue:?} is {} m off the surface the camera saw",
@@ -114,8 +131,14 @@ pub fn seeds_on_valid_depth(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue]
 /// red box, within 5 mm of its surface).
 pub fn locates_the_intended_object(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue]) {
     for cue in accepted(g, cues) {
-        let t = g.locate(&scene.frame, &cue).unwrap_or_else(|e| panic!("{}: {e}", g.name()));
-        let on = t.seeds.iter().filter(|s| scene.distance_to_object(0, s) < 0.005).count();
+        let t = g
+            .locate(&scene.frame, &cue)
+            .unwrap_or_else(|e| panic!("{}: {e}", g.name()));
+        let on = t
+            .seeds
+            .iter()
+            .filter(|s| scene.distance_to_object(0, s) < 0.005)
+            .count();
         assert!(
             on as f64 >= SEEDS_ON_OBJECT_FRACTION * t.seeds.len() as f64,
             "{}: only {on}/{} seeds for {cue:?} are on the intended object",
@@ -133,8 +156,14 @@ pub fn refuses_unaccepted_cues(g: &dyn Guidance, scene: &FixtureScene) {
         }
         match g.locate(&scene.frame, &cue) {
             Err(Error::UnsupportedCue { .. }) => {}
-            Err(e) => panic!("{}: refused {cue:?} with {e}, want Error::UnsupportedCue", g.name()),
-            Ok(_) => panic!("{}: accepts() is false for {cue:?} but locate succeeded", g.name()),
+            Err(e) => panic!(
+                "{}: refused {cue:?} with {e}, want Error::UnsupportedCue",
+                g.name()
+            ),
+            Ok(_) => panic!(
+                "{}: accepts() is false for {cue:?} but locate succeeded",
+                g.name()
+            ),
         }
     }
 }
@@ -146,7 +175,10 @@ pub fn bad_cues_are_errors(g: &dyn Guidance, scene: &FixtureScene) {
     let (w, h) = scene.frame.size();
     let bad = vec![
         ("a pixel left of the image", Cue::pixel(-10.0, 5.0)),
-        ("a pixel below the image", Cue::pixel(5.0, f64::from(h) + 10.0)),
+        (
+            "a pixel below the image",
+            Cue::pixel(5.0, f64::from(h) + 10.0),
+        ),
         ("a NaN pixel", Cue::pixel(f64::NAN, 5.0)),
         ("a mask of the wrong size", Cue::Mask(Mask::empty(w + 1, h))),
         ("an empty mask", Cue::Mask(Mask::empty(w, h))),
@@ -171,7 +203,11 @@ pub fn bad_cues_are_errors(g: &dyn Guidance, scene: &FixtureScene) {
             continue;
         }
         if let Ok(t) = g.locate(&scene.frame, &cue) {
-            panic!("{}: {what} gave a target with {} seeds, want Err", g.name(), t.seeds.len());
+            panic!(
+                "{}: {what} gave a target with {} seeds, want Err",
+                g.name(),
+                t.seeds.len()
+            );
         }
     }
 }
@@ -179,10 +215,24 @@ pub fn bad_cues_are_errors(g: &dyn Guidance, scene: &FixtureScene) {
 /// The same cue on the same frame gives the same seeds and mask.
 pub fn deterministic(g: &dyn Guidance, scene: &FixtureScene, cues: &[Cue]) {
     for cue in accepted(g, cues) {
-        let a = g.locate(&scene.frame, &cue).unwrap_or_else(|e| panic!("{}: {e}", g.name()));
-        let b = g.locate(&scene.frame, &cue).unwrap_or_else(|e| panic!("{}: {e}", g.name()));
-        assert_eq!(a.seeds, b.seeds, "{}: seeds differ between runs for {cue:?}", g.name());
-        assert_eq!(a.mask, b.mask, "{}: masks differ between runs for {cue:?}", g.name());
+        let a = g
+            .locate(&scene.frame, &cue)
+            .unwrap_or_else(|e| panic!("{}: {e}", g.name()));
+        let b = g
+            .locate(&scene.frame, &cue)
+            .unwrap_or_else(|e| panic!("{}: {e}", g.name()));
+        assert_eq!(
+            a.seeds,
+            b.seeds,
+            "{}: seeds differ between runs for {cue:?}",
+            g.name()
+        );
+        assert_eq!(
+            a.mask,
+            b.mask,
+            "{}: masks differ between runs for {cue:?}",
+            g.name()
+        );
     }
 }
 
@@ -204,12 +254,9 @@ macro_rules! guidance_conformance {
             fn plugin() -> ::std::boxed::Box<dyn $crate::Guidance> {
                 ::std::boxed::Box::new($ctor)
             }
-            fn setup() -> (
-                ::tog_core::conformance::fixture::FixtureScene,
-                ::std::vec::Vec<$crate::Cue>,
-            ) {
+            fn setup() -> (kit::FixtureScene, ::std::vec::Vec<$crate::Cue>) {
                 let scene = kit::fixture_scene();
-                let cues_fn: fn(&::tog_core::conformance::fixture::FixtureScene) -> ::std::vec::Vec<$crate::Cue> = $cues;
+                let cues_fn: fn(&kit::FixtureScene) -> ::std::vec::Vec<$crate::Cue> = $cues;
                 let cues = cues_fn(&scene);
                 (scene, cues)
             }

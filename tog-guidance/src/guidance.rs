@@ -45,7 +45,11 @@ pub fn unsupported(plugin: &str, cue: &Cue, accepted: &[CueKind]) -> Error {
         accepted: if accepted.is_empty() {
             "nothing".to_string()
         } else {
-            accepted.iter().map(|k| k.as_str()).collect::<Vec<_>>().join(", ")
+            accepted
+                .iter()
+                .map(|k| k.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
         },
     }
 }

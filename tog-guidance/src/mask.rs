@@ -63,7 +63,10 @@ impl Guidance for MaskGuidance {
             return Err(Error::empty_target(if mask.is_empty() {
                 "the mask cue selects no pixel".to_string()
             } else {
-                format!("none of the {} mask pixels has a depth reading", mask.count())
+                format!(
+                    "none of the {} mask pixels has a depth reading",
+                    mask.count()
+                )
             }));
         }
         let seeds = sample_region_centres(&points, self.config.num_seeds, None);

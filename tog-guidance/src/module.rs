@@ -26,7 +26,9 @@ pub type GuidanceRegistry = Registry<dyn Guidance>;
 /// `tog_plugins::register`.
 pub fn builtin_registry() -> GuidanceRegistry {
     let mut r = GuidanceRegistry::new("guidance");
-    r.register("mask", |cfg| Ok(Box::new(MaskGuidance::new(parse_config("mask", cfg)?)?)));
+    r.register("mask", |cfg| {
+        Ok(Box::new(MaskGuidance::new(parse_config("mask", cfg)?)?))
+    });
     r
 }
 

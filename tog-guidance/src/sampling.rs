@@ -16,7 +16,10 @@ pub fn farthest_point_indices(points: &[Point3<f64>], k: usize, start: usize) ->
     }
     let start = start.min(points.len() - 1);
     let mut chosen = vec![start];
-    let mut dist: Vec<f64> = points.iter().map(|p| (p - points[start]).norm_squared()).collect();
+    let mut dist: Vec<f64> = points
+        .iter()
+        .map(|p| (p - points[start]).norm_squared())
+        .collect();
     while chosen.len() < k.min(points.len()) {
         let (next, &d) = dist
             .iter()
@@ -37,16 +40,29 @@ pub fn farthest_point_indices(points: &[Point3<f64>], k: usize, start: usize) ->
 /// `k` region centres over `points` by farthest-point sampling, starting from the point
 /// nearest `anchor` (a click, a ray hit) or, without one, nearest the points' centroid,
 /// so the first centre is the most central or most intended one.
-pub fn sample_region_centres(points: &[Point3<f64>], k: usize, anchor: Option<&Point3<f64>>) -> Vec<Point3<f64>> {
+pub fn sample_region_centres(
+    points: &[Point3<f64>],
+    k: usize,
+    anchor: Option<&Point3<f64>>,
+) -> Vec<Point3<f64>> {
     if points.is_empty() {
         return Vec::new();
     }
-    let centroid = Point3::from(points.iter().fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords) / points.len() as f64);
+    let centroid = Point3::from(
+        points
+            .iter()
+            .fold(nalgebra::Vector3::zeros(), |a, p| a + p.coords)
+            / points.len() as f64,
+    );
     let anchor = anchor.copied().unwrap_or(centroid);
     let start = points
         .iter()
         .enumerate()
-        .min_by(|a, b| (a.1 - anchor).norm_squared().total_cmp(&(b.1 - anchor).norm_squared()))
+        .min_by(|a, b| {
+            (a.1 - anchor)
+                .norm_squared()
+                .total_cmp(&(b.1 - anchor).norm_squared())
+        })
         .map(|(i, _)| i)
         .expect("points is not empty");
     farthest_point_indices(points, k, start)
@@ -58,7 +74,9 @@ pub fn sample_region_centres(points: &[Point3<f64>], k: usize, anchor: Option<&P
 /// The 3D points under a mask that have depth (camera frame, scan order). The mask must
 /// have the frame's size.
 pub fn masked_points(frame: &RgbdFrame, mask: &Mask) -> tog_core::Result<Vec<Point3<f64>>> {
-    Ok(tog_core::PointCloud::from_frame_masked(frame, mask)?.points().to_vec())
+    Ok(tog_core::PointCloud::from_frame_masked(frame, mask)?
+        .points()
+        .to_vec())
 }
 
 #[cfg(test)]
@@ -97,13 +115,18 @@ mod tests {
 
     #[test]
     fn region_centres_start_at_the_anchor() {
-        let pts: Vec<Point3<f64>> = (0..10).map(|i| Point3::new(i as f64 * 0.01, 0.0, 0.5)).collect();
+        let pts: Vec<Point3<f64>> = (0..10)
+            .map(|i| Point3::new(i as f64 * 0.01, 0.0, 0.5))
+            .collect();
         let c = sample_region_centres(&pts, 3, Some(&Point3::new(0.031, 0.0, 0.5)));
         assert_eq!(c[0], pts[3]);
         assert_eq!(c[1], pts[9]);
         assert_eq!(c[2], pts[0]);
         assert!(sample_region_centres(&[], 3, None).is_empty());
         // duplicates: only one centre for one distinct point
-        assert_eq!(farthest_point_indices(&[Point3::origin(); 4], 3, 0), vec![0]);
+        assert_eq!(
+            farthest_point_indices(&[Point3::origin(); 4], 3, 0),
+            vec![0]
+        );
     }
 }

@@ -6,7 +6,9 @@
 //! points `i`, `j` is crossed when `‖pᵢ − pⱼ‖` is below the depth-jump bound and the
 //! connection is not concave: `(nᵢ − nⱼ) · (pᵢ − pⱼ) / ‖pᵢ − pⱼ‖ ≥ −concave_tolerance`
 //! (the local convexity test of Stein et al.'s LCCP segmentation). The region also stays
-//! within `max_radius` of the seed.
+//! within `max_radius` of the seed, and out of points the caller blocks (the support
+//! plane's inliers, so the crease where an object stands is cut even where normals
+//! blur across it).
 
 use std::collections::VecDeque;
 
@@ -47,7 +49,13 @@ impl Default for SegmentParams {
 }
 
 /// Indices of the cloud points connected to `seed` (included), in visiting order.
-pub fn grow_surface(cloud: &PointCloud, seed: usize, params: &SegmentParams) -> Vec<usize> {
+/// Points flagged in `blocked` (e.g. the support plane's inliers) are never entered.
+pub fn grow_surface(
+    cloud: &PointCloud,
+    seed: usize,
+    params: &SegmentParams,
+    blocked: Option<&[bool]>,
+) -> Vec<usize> {
     let n = cloud.len();
     if seed >= n {
         return Vec::new();
@@ -55,7 +63,8 @@ pub fn grow_surface(cloud: &PointCloud, seed: usize, params: &SegmentParams) -> 
     let pts = cloud.points();
     let mut normals: Vec<Option<Option<Unit<Vector3<f64>>>>> = vec![None; n];
     let mut normal = |i: usize| -> Option<Unit<Vector3<f64>>> {
-        *normals[i].get_or_insert_with(|| cloud.normal_at(i, params.normal_window, params.normal_radius))
+        *normals[i]
+            .get_or_insert_with(|| cloud.normal_at(i, params.normal_window, params.normal_radius))
     };
     let mut visited = vec![false; n];
     let mut order = vec![seed];
@@ -66,7 +75,16 @@ pub fn grow_surface(cloud: &PointCloud, seed: usize, params: &SegmentParams) -> 
     while let Some(i) = queue.pop_front() {
         let (u, v) = cloud.pixels()[i];
         let ni = normal(i);
-        for (du, dv) in [(-1i64, 0i64), (1, 0), (0, -1), (0, 1), (-1, -1), (1, 1), (-1, 1), (1, -1)] {
+        for (du, dv) in [
+            (-1i64, 0i64),
+            (1, 0),
+            (0, -1),
+            (0, 1),
+            (-1, -1),
+            (1, 1),
+            (-1, 1),
+            (1, -1),
+        ] {
             let (uu, vv) = (i64::from(u) + du, i64::from(v) + dv);
             if uu < 0 || vv < 0 || uu >= i64::from(w) || vv >= i64::from(h) {
                 continue;
@@ -74,7 +92,10 @@ pub fn grow_surface(cloud: &PointCloud, seed: usize, params: &SegmentParams) -> 
             let Some(j) = cloud.index_at(uu as u32, vv as u32) else {
                 continue;
             };
-            if visited[j] || (pts[j] - origin).norm() > params.max_radius {
+            if visited[j]
+                || blocked.is_some_and(|b| b[j])
+                || (pts[j] - origin).norm() > params.max_radius
+            {
                 continue;
             }
             let d = pts[i] - pts[j];
@@ -82,10 +103,11 @@ pub fn grow_surface(cloud: &PointCloud, seed: usize, params: &SegmentParams) -> 
             if dist > params.depth_jump + params.depth_jump_per_metre * pts[i].z {
                 continue;
             }
-            if let (Some(a), Some(b)) = (ni, normal(j)) {
-                if dist > 0.0 && (a.into_inner() - b.into_inner()).dot(&d) / dist < -params.concave_tolerance {
-                    continue;
-                }
+            if let (Some(a), Some(b)) = (ni, normal(j))
+                && dist > 0.0
+                && (a.into_inner() - b.into_inner()).dot(&d) / dist < -params.concave_tolerance
+            {
+                continue;
             }
             visited[j] = true;
             order.push(j);

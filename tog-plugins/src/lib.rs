@@ -1,1 +1,22 @@
-//! placeholder during bring-up
+#![doc = include_str!("../README.md")]
+
+pub mod click;
+
+pub use click::{ClickConfig, ClickGuidance};
+
+use tog_core::registry::parse_config;
+use tog_guidance::GuidanceRegistry;
+
+/// Registers this crate's plugins (`"click"`) in a guidance registry.
+pub fn register(registry: &mut GuidanceRegistry) {
+    registry.register("click", |cfg| {
+        Ok(Box::new(ClickGuidance::new(parse_config("click", cfg)?)?))
+    });
+}
+
+/// tog-guidance's built-in registry plus this crate's plugins.
+pub fn registry() -> GuidanceRegistry {
+    let mut r = tog_guidance::builtin_registry();
+    register(&mut r);
+    r
+}

@@ -64,7 +64,9 @@ pub fn fixture_scene() -> FixtureScene {
     };
     let objects = vec![
         FixtureObject {
-            shape: Box::new(Cuboid::new(to_parry_vector(&Vector3::new(0.03, 0.0225, 0.02)))),
+            shape: Box::new(Cuboid::new(to_parry_vector(&Vector3::new(
+                0.03, 0.0225, 0.02,
+            )))),
             pose: in_cam(-0.02, 0.0, 0.02, 0.4),
             color: [200, 40, 40],
         },
@@ -72,7 +74,10 @@ pub fn fixture_scene() -> FixtureScene {
             // parry cylinders stand along their local y axis
             shape: Box::new(Cylinder::new(0.04, 0.025)),
             pose: table_to_cam
-                * Isometry3::new(Vector3::new(0.08, 0.03, 0.04), Vector3::x() * std::f64::consts::FRAC_PI_2),
+                * Isometry3::new(
+                    Vector3::new(0.08, 0.03, 0.04),
+                    Vector3::x() * std::f64::consts::FRAC_PI_2,
+                ),
             color: [40, 60, 200],
         },
     ];
@@ -89,14 +94,16 @@ pub fn fixture_scene() -> FixtureScene {
             let dir = k.deproject(f64::from(u), f64::from(v), 1.0).coords;
             let ray = Ray::new(to_parry_vector(&Vector3::zeros()), to_parry_vector(&dir));
             let mut best: Option<(f64, Vector3<f64>, [u8; 3], u16)> = None;
-            let mut consider = |shape: &dyn Shape, pose: &Isometry3<f64>, color: [u8; 3], label: u16| {
-                if let Some(hit) = shape.cast_ray_and_get_normal(&to_parry_pose(pose), &ray, 5.0, true) {
-                    if best.is_none_or(|b| hit.time_of_impact < b.0) {
+            let mut consider =
+                |shape: &dyn Shape, pose: &Isometry3<f64>, color: [u8; 3], label: u16| {
+                    if let Some(hit) =
+                        shape.cast_ray_and_get_normal(&to_parry_pose(pose), &ray, 5.0, true)
+                        && best.is_none_or(|b| hit.time_of_impact < b.0)
+                    {
                         let n = Vector3::new(hit.normal.x, hit.normal.y, hit.normal.z);
                         best = Some((hit.time_of_impact, n, color, label));
                     }
-                }
-            };
+                };
             consider(&table, &table_pose, [170, 150, 120], 0);
             for (i, o) in objects.iter().enumerate() {
                 consider(o.shape.as_ref(), &o.pose, o.color, i as u16 + 1);

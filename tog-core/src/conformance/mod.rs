@@ -17,8 +17,8 @@ pub mod fixture;
 use nalgebra::{Matrix3, Point3};
 
 use crate::detector::GraspDetector;
-use crate::grasp::GraspSet;
 use crate::frame::RgbdFrame;
+use crate::grasp::GraspSet;
 use crate::images::{DepthImage, Mask};
 use crate::target::Target;
 use fixture::{FixtureScene, fixture_scene};
@@ -41,7 +41,11 @@ fn detect_fixture(d: &dyn GraspDetector) -> (FixtureScene, GraspSet) {
 /// The detector finds at least one grasp on an easy, fully visible box.
 pub fn finds_grasps_on_fixture(d: &dyn GraspDetector) {
     let (_, g) = detect_fixture(d);
-    assert!(!g.is_empty(), "{}: no grasp on the fixture's 6 × 4.5 × 4 cm box", d.name());
+    assert!(
+        !g.is_empty(),
+        "{}: no grasp on the fixture's 6 × 4.5 × 4 cm box",
+        d.name()
+    );
 }
 
 /// Every value of every grasp is finite.
@@ -104,7 +108,11 @@ pub fn sorted_by_score(d: &dyn GraspDetector) {
 /// of the target's surface, and the best grasp does.
 pub fn grasps_near_target(d: &dyn GraspDetector) {
     let (scene, gs) = detect_fixture(d);
-    assert!(!gs.is_empty(), "{}: no grasp on the fixture target", d.name());
+    assert!(
+        !gs.is_empty(),
+        "{}: no grasp on the fixture target",
+        d.name()
+    );
     let dist: Vec<f64> = gs
         .iter()
         .map(|g| scene.distance_to_object(0, &g.point()))
@@ -132,11 +140,17 @@ pub fn bad_targets_are_errors(d: &dyn GraspDetector) {
     let (w, h) = scene.frame.size();
     let seeds = scene.target.seeds.clone();
     let cases: Vec<(&str, Target)> = vec![
-        ("mask of the wrong size", Target::new(Mask::empty(w / 2, h), seeds.clone())),
+        (
+            "mask of the wrong size",
+            Target::new(Mask::empty(w / 2, h), seeds.clone()),
+        ),
         ("empty mask", Target::new(Mask::empty(w, h), seeds.clone())),
         (
             "NaN seed",
-            Target::new(scene.target.mask.clone(), vec![Point3::new(f64::NAN, 0.0, 0.5)]),
+            Target::new(
+                scene.target.mask.clone(),
+                vec![Point3::new(f64::NAN, 0.0, 0.5)],
+            ),
         ),
         (
             "seed behind the camera",
@@ -145,7 +159,11 @@ pub fn bad_targets_are_errors(d: &dyn GraspDetector) {
     ];
     for (what, target) in cases {
         if let Ok(g) = d.detect(&scene.frame, &target) {
-            panic!("{}: a target with a {what} gave Ok({} grasps), want Err", d.name(), g.len());
+            panic!(
+                "{}: a target with a {what} gave Ok({} grasps), want Err",
+                d.name(),
+                g.len()
+            );
         }
     }
     // the same target on a frame whose depth is missing under the whole mask

@@ -75,7 +75,11 @@ pub fn write_frame_folder(dir: &Path, frame: &RgbdFrame, mask: Option<&Mask>) ->
             });
         }
         let mask_path = dir.join("mask.png");
-        let bytes = mask.as_slice().iter().map(|&b| if b { 255 } else { 0 }).collect();
+        let bytes = mask
+            .as_slice()
+            .iter()
+            .map(|&b| if b { 255 } else { 0 })
+            .collect();
         image::GrayImage::from_raw(w, h, bytes)
             .expect("mask has width * height values")
             .save(&mask_path)
@@ -110,7 +114,10 @@ pub fn read_frame_folder(dir: &Path) -> Result<(RgbdFrame, Option<Mask>)> {
     if !(cam.depth_scale.is_finite() && cam.depth_scale > 0.0) {
         return Err(Error::format(
             &json_path,
-            format!("depth_scale must be finite and > 0 (metres per unit), got {}", cam.depth_scale),
+            format!(
+                "depth_scale must be finite and > 0 (metres per unit), got {}",
+                cam.depth_scale
+            ),
         ));
     }
 
@@ -146,7 +153,11 @@ pub fn read_frame_folder(dir: &Path) -> Result<(RgbdFrame, Option<Mask>)> {
     let mask_path = dir.join("mask.png");
     let mask = if mask_path.exists() {
         let m = open_image(&mask_path)?.to_luma8();
-        let mask = Mask::new(m.width(), m.height(), m.as_raw().iter().map(|&b| b > 0).collect())?;
+        let mask = Mask::new(
+            m.width(),
+            m.height(),
+            m.as_raw().iter().map(|&b| b > 0).collect(),
+        )?;
         if mask.size() != frame.size() {
             return Err(Error::SizeMismatch {
                 what: "mask",
@@ -200,7 +211,15 @@ mod tests {
     fn frame() -> RgbdFrame {
         let k = CameraIntrinsics::new(50.0, 50.0, 4.5, 3.5, 10, 8).expect("valid");
         let rgb = RgbImage::new(10, 8, (0..240).map(|i| i as u8).collect()).expect("valid");
-        let depth: Vec<f32> = (0..80).map(|i| if i % 7 == 0 { 0.0 } else { 0.3 + 0.001 * i as f32 }).collect();
+        let depth: Vec<f32> = (0..80)
+            .map(|i| {
+                if i % 7 == 0 {
+                    0.0
+                } else {
+                    0.3 + 0.001 * i as f32
+                }
+            })
+            .collect();
         RgbdFrame::new(rgb, DepthImage::new(10, 8, depth).expect("valid"), k)
             .expect("valid")
             .with_camera_to_base(Isometry3::translation(0.1, 0.2, 0.3))
@@ -220,14 +239,20 @@ mod tests {
             assert!((a - b).abs() <= 0.0005 + 1e-6, "{a} vs {b}");
         }
         let t = g.camera_to_base().expect("extrinsics kept");
-        assert!((t.translation.vector - f.camera_to_base().expect("set").translation.vector).norm() < 1e-12);
+        assert!(
+            (t.translation.vector - f.camera_to_base().expect("set").translation.vector).norm()
+                < 1e-12
+        );
     }
 
     #[test]
     fn unreadable_files_are_errors_naming_the_file() {
         let dir = tempfile::tempdir().expect("tempdir");
         let err = read_frame_folder(dir.path()).expect_err("empty dir");
-        assert!(matches!(err, Error::Io { .. }) && err.to_string().contains("camera.json"), "{err}");
+        assert!(
+            matches!(err, Error::Io { .. }) && err.to_string().contains("camera.json"),
+            "{err}"
+        );
 
         write_frame_folder(dir.path(), &frame(), None).expect("write");
         std::fs::write(dir.path().join("depth.png"), b"\x89PNG broken").expect("write");

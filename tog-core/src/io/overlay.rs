@@ -62,7 +62,11 @@ pub fn draw_grasps(
                 out.put(
                     i64::from(u),
                     i64::from(v),
-                    [blend(c[0], style.mask_tint[0]), blend(c[1], style.mask_tint[1]), blend(c[2], style.mask_tint[2])],
+                    [
+                        blend(c[0], style.mask_tint[0]),
+                        blend(c[1], style.mask_tint[1]),
+                        blend(c[2], style.mask_tint[2]),
+                    ],
                 );
             }
         }
@@ -70,18 +74,40 @@ pub fn draw_grasps(
     let top = grasps.top_k(style.max_grasps);
     let (lo, hi) = top
         .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| (lo.min(g.score), hi.max(g.score)));
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
+            (lo.min(g.score), hi.max(g.score))
+        });
     for g in top.iter().rev() {
-        let t = if hi > lo { (g.score - lo) / (hi - lo) } else { 1.0 };
-        draw_gripper(&mut out, intrinsics, g, &style.gripper, score_color(t), style.thickness);
+        let t = if hi > lo {
+            (g.score - lo) / (hi - lo)
+        } else {
+            1.0
+        };
+        draw_gripper(
+            &mut out,
+            intrinsics,
+            g,
+            &style.gripper,
+            score_color(t),
+            style.thickness,
+        );
     }
     out
 }
 
-fn draw_gripper(img: &mut RgbImage, k: &CameraIntrinsics, g: &Grasp, gm: &GripperModel, color: [u8; 3], th: u32) {
+fn draw_gripper(
+    img: &mut RgbImage,
+    k: &CameraIntrinsics,
+    g: &Grasp,
+    gm: &GripperModel,
+    color: [u8; 3],
+    th: u32,
+) {
     let hw = g.width / 2.0;
     let (d, l) = (g.depth, gm.finger_length);
-    let p = |x: f64, y: f64| -> Point3<f64> { Point3::from(g.translation + g.rotation * nalgebra::Vector3::new(x, y, 0.0)) };
+    let p = |x: f64, y: f64| -> Point3<f64> {
+        Point3::from(g.translation + g.rotation * nalgebra::Vector3::new(x, y, 0.0))
+    };
     let segments = [
         (p(d, -hw), p(d - l, -hw)),
         (p(d, hw), p(d - l, hw)),
@@ -105,7 +131,10 @@ pub fn draw_line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3
     let r = i64::from(thickness / 2);
     for s in 0..=steps {
         let t = s as f64 / steps as f64;
-        let (x, y) = ((a.0 + t * (b.0 - a.0)).round() as i64, (a.1 + t * (b.1 - a.1)).round() as i64);
+        let (x, y) = (
+            (a.0 + t * (b.0 - a.0)).round() as i64,
+            (a.1 + t * (b.1 - a.1)).round() as i64,
+        );
         for dy in -r..=r {
             for dx in -r..=r {
                 img.put(x + dx, y + dy, color);
@@ -137,15 +166,34 @@ mod tests {
     fn a_grasp_in_view_changes_pixels_and_one_behind_does_not() {
         let k = CameraIntrinsics::d435_640x480();
         let img = RgbImage::filled(640, 480, [0, 0, 0]).expect("valid");
-        let front = Grasp::from_axes(&Point3::new(0.0, 0.0, 0.5), &Vector3::z(), &Vector3::x(), 0.06, 0.02, 1.0)
-            .expect("valid");
+        let front = Grasp::from_axes(
+            &Point3::new(0.0, 0.0, 0.5),
+            &Vector3::z(),
+            &Vector3::x(),
+            0.06,
+            0.02,
+            1.0,
+        )
+        .expect("valid");
         let behind = Grasp {
             translation: Vector3::new(0.0, 0.0, -0.5),
             ..front
         };
-        let out = draw_grasps(&img, &k, &vec![front].into(), None, &OverlayStyle::default());
+        let out = draw_grasps(
+            &img,
+            &k,
+            &vec![front].into(),
+            None,
+            &OverlayStyle::default(),
+        );
         assert!(out.as_bytes().iter().any(|&b| b > 0));
-        let out = draw_grasps(&img, &k, &vec![behind].into(), None, &OverlayStyle::default());
+        let out = draw_grasps(
+            &img,
+            &k,
+            &vec![behind].into(),
+            None,
+            &OverlayStyle::default(),
+        );
         assert!(out.as_bytes().iter().all(|&b| b == 0));
         assert_eq!(score_color(1.0), [0, 255, 0]);
         assert_eq!(score_color(0.0), [255, 0, 0]);

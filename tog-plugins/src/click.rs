@@ -1,0 +1,128 @@
+//! The click plugin: a pixel on the camera image designates the object under it.
+//!
+//! 1. The click must fall inside the image ([`Error::PixelOutOfBounds`] otherwise); its
+//!    depth is that of the nearest pixel with a reading within `search_radius_px`
+//!    ([`Error::NoValidDepth`] when there is none), which gives the 3D click point.
+//! 2. The target mask is the surface segment grown from that point
+//!    ([`tog_guidance::segment`]): depth-continuous, stopping at the concave creases
+//!    where the object meets its neighbours, and kept off the support plane (the
+//!    dominant plane of the cloud, found by RANSAC) unless the click is on that plane.
+//! 3. Seeds are farthest-point samples of the segment's points within `seed_radius` of
+//!    the click point, the click point first, so TOGNet's patches stay near where the
+//!    person clicked.
+//!
+//! Confidence is 1 when the clicked pixel itself has depth and falls linearly to 0.5 at
+//! the edge of the search window.
+
+use serde::{Deserialize, Serialize};
+use tog_core::{Error, PlaneParams, PointCloud, Result, RgbdFrame, Target, fit_dominant_plane};
+use tog_guidance::segment::{SegmentParams, grow_surface, mask_of};
+use tog_guidance::{
+    Cue, CueKind, DEFAULT_REGION_CENTRES, Guidance, sample_region_centres, unsupported,
+};
+
+/// Configuration of [`ClickGuidance`] (TOML keys = field names; all optional).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClickConfig {
+    /// Search window for the nearest pixel with depth, pixels.
+    pub search_radius_px: u32,
+    /// Region centres to sample.
+    pub num_seeds: usize,
+    /// Seeds lie within this distance of the click point, metres.
+    pub seed_radius: f64,
+    /// Surface segmentation.
+    pub segment: SegmentParams,
+    /// Keep the segment off the dominant (support) plane.
+    pub exclude_support_plane: bool,
+    /// Support-plane fitting.
+    pub plane: PlaneParams,
+}
+
+impl Default for ClickConfig {
+    fn default() -> Self {
+        Self {
+            search_radius_px: 4,
+            num_seeds: DEFAULT_REGION_CENTRES,
+            seed_radius: 0.03,
+            segment: SegmentParams::default(),
+            exclude_support_plane: true,
+            plane: PlaneParams {
+                threshold: 0.006,
+                ..PlaneParams::default()
+            },
+        }
+    }
+}
+
+/// Accepts [`Cue::Pixel`] (see the [module docs](self)).
+#[derive(Clone, Debug, Default)]
+pub struct ClickGuidance {
+    config: ClickConfig,
+}
+
+impl ClickGuidance {
+    /// A click plugin with a validated configuration.
+    pub fn new(config: ClickConfig) -> Result<Self> {
+        if config.num_seeds == 0 || !(config.seed_radius > 0.0 && config.seed_radius.is_finite()) {
+            return Err(Error::Config {
+                plugin: "click".into(),
+                reason: "num_seeds must be >= 1 and seed_radius finite and > 0".into(),
+            });
+        }
+        Ok(Self { config })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &ClickConfig {
+        &self.config
+    }
+}
+
+impl Guidance for ClickGuidance {
+    fn name(&self) -> &str {
+        "click"
+    }
+
+    fn accepts(&self, cue: &Cue) -> bool {
+        cue.kind() == CueKind::Pixel
+    }
+
+    #[tracing::instrument(name = "click_locate", skip_all)]
+    fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
+        let &Cue::Pixel { u, v } = cue else {
+            return Err(unsupported(self.name(), cue, &[CueKind::Pixel]));
+        };
+        let c = &self.config;
+        let ((pu, pv), click) = frame.point_near(u, v, c.search_radius_px)?;
+        let cloud = PointCloud::from_frame(frame);
+        let seed = cloud
+            .index_at(pu, pv)
+            .expect("point_near returns a pixel with depth, which the cloud holds");
+        let blocked: Option<Vec<bool>> = c
+            .exclude_support_plane
+            .then(|| fit_dominant_plane(cloud.points(), &c.plane))
+            .flatten()
+            .map(|plane| {
+                cloud
+                    .points()
+                    .iter()
+                    .map(|p| plane.signed_distance(p) < c.plane.threshold)
+                    .collect()
+            })
+            .filter(|b: &Vec<bool>| !b[seed]);
+        let segment = grow_surface(&cloud, seed, &c.segment, blocked.as_deref());
+        let near: Vec<_> = segment
+            .iter()
+            .map(|&i| cloud.points()[i])
+            .filter(|p| (p - click).norm() <= c.seed_radius)
+            .collect();
+        let seeds = sample_region_centres(&near, c.num_seeds, Some(&click));
+        let offset = ((f64::from(pu) - u).powi(2) + (f64::from(pv) - v).powi(2)).sqrt();
+        let confidence = 1.0 - 0.5 * (offset / f64::from(c.search_radius_px.max(1))).min(1.0);
+        tracing::debug!(segment = segment.len(), seeds = seeds.len(), "click target");
+        Ok(Target::new(mask_of(&cloud, &segment), seeds)
+            .with_label(format!("click at ({u:.0}, {v:.0})"))
+            .with_confidence(confidence))
+    }
+}

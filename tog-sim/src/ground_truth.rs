@@ -1,0 +1,157 @@
+//! Ground-truth checks of grasps against the scene's exact geometry (not the cloud a
+//! detector saw): whether the grasp point lies on the target's surface and whether the
+//! gripper's boxes intersect any object or the table.
+
+use nalgebra::{Isometry3, Point3, Translation3};
+use parry3d_f64::query::{contact, intersection_test};
+use parry3d_f64::shape::Cuboid;
+use tog_core::geometry::{to_parry_point, to_parry_pose, to_parry_vector};
+use tog_core::{Grasp, GripperModel};
+
+use crate::scene::TabletopScene;
+
+/// Verdict on one grasp.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GraspCheck {
+    /// Distance from the grasp point to the target's surface, metres.
+    pub distance_to_target: f64,
+    /// What the gripper hits, each as `"<body>: <part>"`: the body is `"table"` or an
+    /// object as `"object 3 (red box)"`, the part `"left finger"`, `"right finger"`,
+    /// `"palm"` or `"wrist"` (the approach corridor).
+    pub collides_with: Vec<String>,
+    /// Deepest penetration of a gripper part into a body, metres (0 when free).
+    pub max_penetration: f64,
+}
+
+impl GraspCheck {
+    /// Whether the gripper hits nothing.
+    pub fn collision_free(&self) -> bool {
+        self.collides_with.is_empty()
+    }
+}
+
+/// Distance from a table-frame point to the surface of object `id` (inside or outside).
+pub fn distance_to_object(scene: &TabletopScene, id: u16, p_table: &Point3<f64>) -> Option<f64> {
+    let o = scene.object(id)?;
+    let (shape, pose) = o.shape_and_pose();
+    let proj = shape.project_point(&to_parry_pose(&pose), to_parry_point(p_table), false);
+    Some((proj.point - to_parry_point(p_table)).length())
+}
+
+/// Checks a grasp given in the camera frame; `camera_pose` is `T_table←camera`. The
+/// gripper is its fingers, palm and approach corridor ([`GripperModel::boxes`]) at the
+/// grasp's width and depth.
+pub fn check_grasp(
+    scene: &TabletopScene,
+    camera_pose: &Isometry3<f64>,
+    grasp: &Grasp,
+    target_id: u16,
+    gripper: &GripperModel,
+) -> GraspCheck {
+    let g = grasp.transformed(camera_pose);
+    let distance_to_target =
+        distance_to_object(scene, target_id, &g.point()).unwrap_or(f64::INFINITY);
+    let gripper_pose = g.pose();
+    let b = gripper.boxes(g.width, g.depth);
+    let parts = [
+        ("left finger", b.left),
+        ("right finger", b.right),
+        ("palm", b.palm),
+        ("wrist", b.approach),
+    ];
+    let mut collides_with = Vec::new();
+    let mut max_penetration: f64 = 0.0;
+    let (table, table_pose) = scene.table();
+    let mut bodies: Vec<(String, Box<dyn parry3d_f64::shape::Shape>, Isometry3<f64>)> = scene
+        .objects
+        .iter()
+        .map(|o| {
+            let (s, p) = o.shape_and_pose();
+            (
+                format!("object {} ({} {})", o.id, o.color_name, o.category),
+                s,
+                p,
+            )
+        })
+        .collect();
+    bodies.push(("table".into(), Box::new(table), table_pose));
+    for (name, shape, pose) in &bodies {
+        for (part_name, part) in &parts {
+            let part_pose = gripper_pose * Translation3::from(part.center.coords);
+            let cuboid = Cuboid::new(to_parry_vector(&part.half_extents));
+            let (p1, p2) = (to_parry_pose(&part_pose), to_parry_pose(pose));
+            let hit = intersection_test(&p1, &cuboid, &p2, shape.as_ref())
+                .map(|r| r.intersecting)
+                .unwrap_or(true);
+            if hit {
+                collides_with.push(format!("{name}: {part_name}"));
+                if let Ok(Some(c)) = contact(&p1, &cuboid, &p2, shape.as_ref(), 0.0) {
+                    max_penetration = max_penetration.max(-c.dist);
+                }
+            }
+        }
+    }
+    GraspCheck {
+        distance_to_target,
+        collides_with,
+        max_penetration,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Primitive, SceneObject};
+    use nalgebra::Vector3;
+
+    fn one_box() -> TabletopScene {
+        TabletopScene {
+            seed: 0,
+            objects: vec![SceneObject {
+                id: 0,
+                primitive: Primitive::Box {
+                    half_extents: [0.02, 0.02, 0.03],
+                },
+                pose: Isometry3::translation(0.0, 0.0, 0.03),
+                color: [200, 0, 0],
+                color_name: "red".into(),
+                category: "box".into(),
+            }],
+        }
+    }
+
+    #[test]
+    fn top_down_grasps_clear_or_hit_as_geometry_says() {
+        let scene = one_box();
+        // camera frame = table frame rotated so the camera looks down from 0.5 m
+        let cam = tog_core::geometry::look_at(&Point3::new(0.0, 0.0, 0.5), &Point3::origin());
+        let to_cam = cam.inverse();
+        let grasp_at = |width: f64, depth: f64| {
+            // grasp point on the top face, approach straight down, closing along table x
+            let t = to_cam.transform_point(&Point3::new(0.0, 0.0, 0.06));
+            let a = to_cam.transform_vector(&-Vector3::z());
+            let c = to_cam.transform_vector(&Vector3::x());
+            Grasp::from_axes(&t, &a, &c, width, depth, 1.0).expect("valid")
+        };
+        let g = GripperModel::robotiq_2f85();
+        let ok = check_grasp(&scene, &cam, &grasp_at(0.06, 0.03), 0, &g);
+        assert!(ok.collision_free(), "{ok:?}");
+        assert_eq!(ok.max_penetration, 0.0);
+        assert!(ok.distance_to_target < 1e-9);
+        let narrow = check_grasp(&scene, &cam, &grasp_at(0.03, 0.03), 0, &g);
+        assert_eq!(
+            narrow.collides_with,
+            vec![
+                "object 0 (red box): left finger".to_string(),
+                "object 0 (red box): right finger".to_string()
+            ]
+        );
+        // jaws at ±15 mm on a box of ±20 mm: the fingers sink 5 mm into it
+        assert!((narrow.max_penetration - 0.005).abs() < 1e-6, "{narrow:?}");
+        let deep = check_grasp(&scene, &cam, &grasp_at(0.06, 0.07), 0, &g);
+        assert!(
+            deep.collides_with.iter().any(|c| c.starts_with("table: ")),
+            "{deep:?}"
+        );
+    }
+}

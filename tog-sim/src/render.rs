@@ -1,0 +1,209 @@
+//! A CPU ray-casting renderer: RGB with Lambertian shading, depth along the optical axis
+//! and an instance label image, from a [`TabletopScene`] and a camera pose.
+//!
+//! Rays go through integer pixel coordinates (pixel centres, as graspnetAPI
+//! back-projects); the shapes sit in a parry BVH; rows are rendered in parallel with
+//! rayon. The output is noise-free (the sensor model comes with the data engine).
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d_f64::bounding_volume::Aabb;
+use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
+use parry3d_f64::query::Ray;
+use parry3d_f64::shape::Shape;
+use rayon::prelude::*;
+use tog_core::geometry::{from_parry_vector, to_parry_point, to_parry_pose, to_parry_vector};
+use tog_core::{CameraIntrinsics, DepthImage, LabelImage, Result, RgbImage, RgbdFrame};
+
+use crate::scene::{TABLE_COLOR, TabletopScene};
+
+/// What a render produces.
+#[derive(Clone, Debug)]
+pub struct RenderOutput {
+    /// The RGB-D frame, with `camera_to_base` set to `T_table←camera`.
+    pub frame: RgbdFrame,
+    /// Instance labels: object `id` shows as `id + 1`, table and background as 0.
+    pub labels: LabelImage,
+}
+
+struct Body {
+    shape: Box<dyn Shape>,
+    pose: parry3d_f64::math::Pose,
+    color: [u8; 3],
+    label: u16,
+    textured: bool,
+}
+
+/// Unit vector towards the light, table frame (from above, slightly in front).
+const LIGHT: [f64; 3] = [0.25, -0.35, 0.9];
+/// Ambient share of the shading.
+const AMBIENT: f64 = 0.35;
+/// Rays stop after this distance, metres.
+const MAX_RANGE: f64 = 5.0;
+
+/// Renders `scene` seen by a camera with `intrinsics` at `camera_pose` (`T_table←camera`).
+#[tracing::instrument(name = "render", skip_all, fields(w = intrinsics.width, h = intrinsics.height))]
+pub fn render(
+    scene: &TabletopScene,
+    intrinsics: &CameraIntrinsics,
+    camera_pose: &Isometry3<f64>,
+) -> Result<RenderOutput> {
+    intrinsics.validate()?;
+    let mut bodies: Vec<Body> = scene
+        .objects
+        .iter()
+        .map(|o| {
+            let (shape, pose) = o.shape_and_pose();
+            Body {
+                shape,
+                pose: to_parry_pose(&pose),
+                color: o.color,
+                label: o.id + 1,
+                textured: false,
+            }
+        })
+        .collect();
+    let (table, table_pose) = scene.table();
+    bodies.push(Body {
+        shape: Box::new(table),
+        pose: to_parry_pose(&table_pose),
+        color: TABLE_COLOR,
+        label: 0,
+        textured: true,
+    });
+    let aabbs: Vec<Aabb> = bodies
+        .iter()
+        .map(|b| b.shape.compute_aabb(&b.pose))
+        .collect();
+    let bvh = Bvh::from_leaves(BvhBuildStrategy::Binned, &aabbs);
+
+    let rot = camera_pose.rotation;
+    let eye = to_parry_point(&Point3::from(camera_pose.translation.vector));
+    let light = Vector3::from(LIGHT).normalize();
+    let (w, h) = (intrinsics.width, intrinsics.height);
+
+    let rows: Vec<(Vec<u8>, Vec<f32>, Vec<u16>)> = (0..h)
+        .into_par_iter()
+        .map(|v| {
+            let mut rgb = Vec::with_capacity(3 * w as usize);
+            let mut depth = Vec::with_capacity(w as usize);
+            let mut labels = Vec::with_capacity(w as usize);
+            for u in 0..w {
+                // direction with unit z in the camera frame: time of impact = depth
+                let dir_cam = intrinsics.deproject(f64::from(u), f64::from(v), 1.0).coords;
+                let ray = Ray::new(eye, to_parry_vector(&(rot * dir_cam)));
+                let hit = bvh.cast_ray(&ray, MAX_RANGE, |i, best| {
+                    let b = &bodies[i as usize];
+                    b.shape.cast_ray(&b.pose, &ray, best, true)
+                });
+                match hit {
+                    Some((i, toi)) => {
+                        let b = &bodies[i as usize];
+                        let normal = b
+                            .shape
+                            .cast_ray_and_get_normal(&b.pose, &ray, toi + 1e-6, true)
+                            .map(|x| from_parry_vector(x.normal))
+                            .unwrap_or_else(|| -(rot * dir_cam).normalize());
+                        let p = from_parry_vector(ray.point_at(toi));
+                        let albedo = if b.textured {
+                            table_texture(b.color, &p)
+                        } else {
+                            b.color
+                        };
+                        let shade = AMBIENT + (1.0 - AMBIENT) * normal.dot(&light).max(0.0);
+                        rgb.extend(albedo.map(|c| (f64::from(c) * shade).round().min(255.0) as u8));
+                        depth.push(toi as f32);
+                        labels.push(b.label);
+                    }
+                    None => {
+                        rgb.extend([20, 20, 24]);
+                        depth.push(0.0);
+                        labels.push(0);
+                    }
+                }
+            }
+            (rgb, depth, labels)
+        })
+        .collect();
+    let mut rgb = Vec::with_capacity(3 * (w * h) as usize);
+    let mut depth = Vec::with_capacity((w * h) as usize);
+    let mut labels = Vec::with_capacity((w * h) as usize);
+    for (r, d, l) in rows {
+        rgb.extend(r);
+        depth.extend(d);
+        labels.extend(l);
+    }
+    let frame = RgbdFrame::new(
+        RgbImage::new(w, h, rgb)?,
+        DepthImage::new(w, h, depth)?,
+        *intrinsics,
+    )?
+    .with_camera_to_base(*camera_pose);
+    Ok(RenderOutput {
+        frame,
+        labels: LabelImage::new(w, h, labels)?,
+    })
+}
+
+/// A faint 5 cm checkerboard so the table is not a flat colour.
+fn table_texture(color: [u8; 3], p: &Vector3<f64>) -> [u8; 3] {
+    let cell = ((p.x / 0.05).floor() as i64 + (p.y / 0.05).floor() as i64).rem_euclid(2);
+    let k = if cell == 0 { 1.0 } else { 0.92 };
+    color.map(|c| (f64::from(c) * k) as u8)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::{Primitive, SceneObject, SceneParams, ViewParams, sample_camera_pose};
+
+    #[test]
+    fn a_box_seen_from_straight_above_has_the_right_depth_and_label() {
+        let scene = TabletopScene {
+            seed: 0,
+            objects: vec![SceneObject {
+                id: 0,
+                primitive: Primitive::Box {
+                    half_extents: [0.03, 0.02, 0.025],
+                },
+                pose: Isometry3::translation(0.0, 0.0, 0.025),
+                color: [200, 0, 0],
+                color_name: "red".into(),
+                category: "box".into(),
+            }],
+        };
+        let k = CameraIntrinsics::d435_640x480();
+        let cam = tog_core::geometry::look_at(&Point3::new(0.0, 0.0, 0.6), &Point3::origin());
+        let out = render(&scene, &k, &cam).expect("renders");
+        // image centre: top of the box, 0.6 − 0.05 = 0.55 m away
+        let d = out.frame.depth().get(320, 240).expect("hit");
+        assert!((d - 0.55).abs() < 1e-6, "depth {d}");
+        assert_eq!(out.labels.get(320, 240), Some(1));
+        // far from the box: the table at 0.6 m
+        let d = out.frame.depth().get(10, 10).expect("hit");
+        assert!((d - 0.6).abs() < 1e-6);
+        assert_eq!(out.labels.get(10, 10), Some(0));
+        // the box's top face spans 6 cm × 4 cm: 0.06 · 615 / 0.55 ≈ 67 px wide
+        let m = out.labels.mask_of(0);
+        let n = m.count() as f64;
+        let expected = (0.06 * 615.0 / 0.55) * (0.04 * 615.0 / 0.55);
+        assert!((n / expected - 1.0).abs() < 0.05, "{n} vs {expected}");
+        // a point of the box projects back onto the pixel it was seen at
+        let p = out.frame.point_at(320, 240).expect("hit");
+        let q = cam.transform_point(&p);
+        assert!((q.z - 0.05).abs() < 1e-6);
+    }
+
+    #[test]
+    fn renders_are_deterministic() {
+        let scene = TabletopScene::generate(3, &SceneParams::default()).expect("valid");
+        let cam = sample_camera_pose(3, &ViewParams::default());
+        let k = CameraIntrinsics::d435_640x480()
+            .scaled(160, 120)
+            .expect("valid");
+        let a = render(&scene, &k, &cam).expect("renders");
+        let b = render(&scene, &k, &cam).expect("renders");
+        assert_eq!(a.frame.rgb(), b.frame.rgb());
+        assert_eq!(a.frame.depth(), b.frame.depth());
+        assert_eq!(a.labels, b.labels);
+    }
+}

@@ -1,0 +1,422 @@
+//! Seeded tabletop scenes of primitive objects.
+//!
+//! Table frame: z up, the table top at z = 0 (GraspNet's convention), the table a
+//! 1 × 1 m slab 5 cm thick centred under the origin. Objects rest on the table without
+//! overlapping: boxes upright with a random yaw, cylinders standing or lying, spheres.
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use parry3d_f64::shape::{Ball, Cuboid, Cylinder, Shape};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tog_core::geometry::to_parry_vector;
+use tog_core::{Error, Result};
+
+/// The geometric primitive of an object, metres, in its own frame (z up when upright).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Primitive {
+    /// A box with these half extents.
+    Box {
+        /// Half extents x, y, z.
+        half_extents: [f64; 3],
+    },
+    /// A cylinder along its local z axis.
+    Cylinder {
+        /// Radius.
+        radius: f64,
+        /// Half of the height.
+        half_height: f64,
+    },
+    /// A sphere.
+    Sphere {
+        /// Radius.
+        radius: f64,
+    },
+}
+
+impl Primitive {
+    /// The parry shape and its pose in the object's frame (parry cylinders stand along
+    /// y, ours along z: a quarter turn about x).
+    pub fn shape_and_offset(&self) -> (Box<dyn Shape>, Isometry3<f64>) {
+        match *self {
+            Primitive::Box { half_extents } => (
+                Box::new(Cuboid::new(to_parry_vector(&Vector3::from(half_extents)))),
+                Isometry3::identity(),
+            ),
+            Primitive::Cylinder {
+                radius,
+                half_height,
+            } => (
+                Box::new(Cylinder::new(half_height, radius)),
+                Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
+            ),
+            Primitive::Sphere { radius } => (Box::new(Ball::new(radius)), Isometry3::identity()),
+        }
+    }
+
+    /// Category name ("box", "cylinder", "ball").
+    pub fn category(&self) -> &'static str {
+        match self {
+            Primitive::Box { .. } => "box",
+            Primitive::Cylinder { .. } => "cylinder",
+            Primitive::Sphere { .. } => "ball",
+        }
+    }
+}
+
+/// One object of a scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SceneObject {
+    /// Index in the scene (the label image shows `id + 1`).
+    pub id: u16,
+    /// Geometry.
+    pub primitive: Primitive,
+    /// `T_table←object`.
+    pub pose: Isometry3<f64>,
+    /// Albedo.
+    pub color: [u8; 3],
+    /// Colour name ("red").
+    pub color_name: String,
+    /// Category name ("box").
+    pub category: String,
+}
+
+impl SceneObject {
+    /// The parry shape and its pose `T_table←shape`.
+    pub fn shape_and_pose(&self) -> (Box<dyn Shape>, Isometry3<f64>) {
+        let (shape, offset) = self.primitive.shape_and_offset();
+        (shape, self.pose * offset)
+    }
+}
+
+/// Parameters of scene generation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SceneParams {
+    /// Fewest objects.
+    pub min_objects: usize,
+    /// Most objects.
+    pub max_objects: usize,
+    /// Object centres lie in `[-spread, spread]²` on the table, metres.
+    pub spread: f64,
+    /// Smallest gap between object footprints, metres.
+    pub gap: f64,
+}
+
+impl Default for SceneParams {
+    fn default() -> Self {
+        Self {
+            min_objects: 3,
+            max_objects: 6,
+            spread: 0.13,
+            gap: 0.015,
+        }
+    }
+}
+
+/// Named albedos; every object of a scene gets a different one.
+pub const PALETTE: [(&str, [u8; 3]); 9] = [
+    ("red", [200, 35, 35]),
+    ("green", [40, 160, 60]),
+    ("blue", [40, 70, 205]),
+    ("yellow", [225, 200, 40]),
+    ("orange", [235, 120, 25]),
+    ("purple", [125, 55, 170]),
+    ("cyan", [40, 180, 195]),
+    ("white", [225, 225, 225]),
+    ("pink", [235, 120, 170]),
+];
+
+/// The table's half extents; its top is the plane z = 0.
+pub const TABLE_HALF_EXTENTS: [f64; 3] = [0.5, 0.5, 0.025];
+
+/// Albedo of the table.
+pub const TABLE_COLOR: [u8; 3] = [165, 140, 105];
+
+/// A seeded tabletop scene.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TabletopScene {
+    /// The seed that generated it.
+    pub seed: u64,
+    /// The objects (index = id).
+    pub objects: Vec<SceneObject>,
+}
+
+impl TabletopScene {
+    /// Generates a scene: the same seed gives the same scene on every machine.
+    pub fn generate(seed: u64, params: &SceneParams) -> Result<Self> {
+        if params.min_objects == 0
+            || params.min_objects > params.max_objects
+            || params.max_objects > PALETTE.len()
+        {
+            return Err(Error::invalid_argument(
+                "scene params",
+                format!(
+                    "need 1 <= min_objects <= max_objects <= {}, got {}..={}",
+                    PALETTE.len(),
+                    params.min_objects,
+                    params.max_objects
+                ),
+            ));
+        }
+        if !(params.spread > 0.0 && params.spread < 0.45 && params.gap >= 0.0) {
+            return Err(Error::invalid_argument(
+                "scene params",
+                "spread must be in (0, 0.45) m and gap >= 0",
+            ));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let n = rng.random_range(params.min_objects..=params.max_objects);
+        let mut palette = PALETTE.to_vec();
+        palette.shuffle(&mut rng);
+        let mut objects: Vec<SceneObject> = Vec::with_capacity(n);
+        let mut footprints: Vec<(f64, f64, f64)> = Vec::with_capacity(n);
+        'objects: for (id, &(color_name, color)) in palette.iter().enumerate().take(n) {
+            for _attempt in 0..200 {
+                let (primitive, pose_z, upright, footprint) = sample_primitive(&mut rng);
+                let x = rng.random_range(-params.spread..params.spread);
+                let y = rng.random_range(-params.spread..params.spread);
+                if footprints.iter().any(|&(fx, fy, fr)| {
+                    ((fx - x).powi(2) + (fy - y).powi(2)).sqrt() < fr + footprint + params.gap
+                }) {
+                    continue;
+                }
+                let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+                let pose = Isometry3::new(Vector3::new(x, y, pose_z), Vector3::z() * yaw) * upright;
+                footprints.push((x, y, footprint));
+                objects.push(SceneObject {
+                    id: id as u16,
+                    category: primitive.category().to_string(),
+                    primitive,
+                    pose,
+                    color,
+                    color_name: color_name.to_string(),
+                });
+                continue 'objects;
+            }
+            break; // the table is full: keep the objects placed so far
+        }
+        if objects.len() < params.min_objects {
+            return Err(Error::invalid_argument(
+                "scene params",
+                format!(
+                    "could only place {} of {} objects; raise spread or lower the count",
+                    objects.len(),
+                    n
+                ),
+            ));
+        }
+        Ok(Self { seed, objects })
+    }
+
+    /// The object with this id.
+    pub fn object(&self, id: u16) -> Option<&SceneObject> {
+        self.objects.get(usize::from(id))
+    }
+
+    /// The table's shape and pose in the table frame.
+    pub fn table(&self) -> (Cuboid, Isometry3<f64>) {
+        (
+            Cuboid::new(to_parry_vector(&Vector3::from(TABLE_HALF_EXTENTS))),
+            Isometry3::translation(0.0, 0.0, -TABLE_HALF_EXTENTS[2]),
+        )
+    }
+}
+
+/// A primitive, the z of its centre when resting, the rotation that rests it, and the
+/// radius of a circle containing its footprint.
+fn sample_primitive(rng: &mut ChaCha8Rng) -> (Primitive, f64, Isometry3<f64>, f64) {
+    match rng.random_range(0..10) {
+        0..=3 => {
+            let hx = rng.random_range(0.015..0.034);
+            let hy = rng.random_range(0.015..0.034);
+            let hz = rng.random_range(0.02..0.05);
+            (
+                Primitive::Box {
+                    half_extents: [hx, hy, hz],
+                },
+                hz,
+                Isometry3::identity(),
+                (hx * hx + hy * hy).sqrt(),
+            )
+        }
+        4..=7 => {
+            let radius = rng.random_range(0.015..0.033);
+            if rng.random_bool(0.3) {
+                let half_height = rng.random_range(0.03..0.06);
+                // lying: the axis along the table's x before the yaw
+                (
+                    Primitive::Cylinder {
+                        radius,
+                        half_height,
+                    },
+                    radius,
+                    Isometry3::rotation(Vector3::y() * std::f64::consts::FRAC_PI_2),
+                    (radius * radius + half_height * half_height).sqrt(),
+                )
+            } else {
+                let half_height = rng.random_range(0.025..0.07);
+                (
+                    Primitive::Cylinder {
+                        radius,
+                        half_height,
+                    },
+                    half_height,
+                    Isometry3::identity(),
+                    radius,
+                )
+            }
+        }
+        _ => {
+            let radius = rng.random_range(0.02..0.035);
+            (
+                Primitive::Sphere { radius },
+                radius,
+                Isometry3::identity(),
+                radius,
+            )
+        }
+    }
+}
+
+/// Where the camera looks from.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ViewParams {
+    /// Height of the camera above the table, metres (range).
+    pub height: (f64, f64),
+    /// Angle between the optical axis and the vertical, degrees (range).
+    pub tilt_deg: (f64, f64),
+    /// Random offset of the look-at point on the table, metres.
+    pub look_jitter: f64,
+}
+
+impl Default for ViewParams {
+    fn default() -> Self {
+        Self {
+            height: (0.5, 0.7),
+            tilt_deg: (20.0, 40.0),
+            look_jitter: 0.03,
+        }
+    }
+}
+
+/// A camera pose `T_table←camera` looking down at the table centre, sampled with `seed`.
+pub fn sample_camera_pose(seed: u64, params: &ViewParams) -> Isometry3<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ca3e_0000_0001);
+    let h = rng.random_range(params.height.0..=params.height.1);
+    let tilt = rng
+        .random_range(params.tilt_deg.0..=params.tilt_deg.1)
+        .to_radians();
+    let azimuth = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let jx = rng.random_range(-params.look_jitter..=params.look_jitter);
+    let jy = rng.random_range(-params.look_jitter..=params.look_jitter);
+    let look = Point3::new(jx, jy, 0.0);
+    let horizontal = h * tilt.tan();
+    let eye = Point3::new(
+        look.x + horizontal * azimuth.cos(),
+        look.y + horizontal * azimuth.sin(),
+        h,
+    );
+    tog_core::geometry::look_at(&eye, &look)
+}
+
+/// The visible pixel of object `id` nearest the centroid of its visible pixels (a
+/// "click on its visible centre"), and how many pixels are visible.
+pub fn visible_center(labels: &tog_core::LabelImage, id: u16) -> Option<((u32, u32), usize)> {
+    let mask = labels.mask_of(id);
+    let (cu, cv) = mask.centroid()?;
+    let best = mask.pixels().min_by(|a, b| {
+        let da = (f64::from(a.0) - cu).powi(2) + (f64::from(a.1) - cv).powi(2);
+        let db = (f64::from(b.0) - cu).powi(2) + (f64::from(b.1) - cv).powi(2);
+        da.total_cmp(&db)
+    })?;
+    Some((best, mask.count()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parry3d_f64::query::intersection_test;
+    use tog_core::geometry::to_parry_pose;
+
+    #[test]
+    fn scenes_are_deterministic_and_valid() {
+        for seed in 0..50 {
+            let a = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
+            let b = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
+            assert_eq!(a, b);
+            assert!((3..=6).contains(&a.objects.len()));
+            let (table, table_pose) = a.table();
+            for (i, o) in a.objects.iter().enumerate() {
+                let (s, p) = o.shape_and_pose();
+                // resting on the table: touching it, not sunk into it
+                let aabb = s.compute_aabb(&to_parry_pose(&p));
+                assert!(
+                    aabb.mins.z.abs() < 1e-9,
+                    "seed {seed} object {i} bottom at {}",
+                    aabb.mins.z
+                );
+                let lifted = Isometry3::translation(0.0, 0.0, 1e-6) * p;
+                assert!(
+                    !intersection_test(
+                        &to_parry_pose(&lifted),
+                        s.as_ref(),
+                        &to_parry_pose(&table_pose),
+                        &table
+                    )
+                    .expect("supported")
+                    .intersecting
+                );
+                for o2 in &a.objects[i + 1..] {
+                    let (s2, p2) = o2.shape_and_pose();
+                    assert!(
+                        !intersection_test(
+                            &to_parry_pose(&p),
+                            s.as_ref(),
+                            &to_parry_pose(&p2),
+                            s2.as_ref()
+                        )
+                        .expect("supported")
+                        .intersecting
+                    );
+                }
+            }
+            let names: std::collections::HashSet<_> =
+                a.objects.iter().map(|o| &o.color_name).collect();
+            assert_eq!(
+                names.len(),
+                a.objects.len(),
+                "colours are unique in a scene"
+            );
+        }
+    }
+
+    #[test]
+    fn bad_params_are_errors() {
+        let p = SceneParams {
+            min_objects: 5,
+            max_objects: 3,
+            ..Default::default()
+        };
+        assert!(TabletopScene::generate(0, &p).is_err());
+        let p = SceneParams {
+            spread: 0.0,
+            ..Default::default()
+        };
+        assert!(TabletopScene::generate(0, &p).is_err());
+    }
+
+    #[test]
+    fn cameras_look_down_at_the_table() {
+        for seed in 0..20 {
+            let t = sample_camera_pose(seed, &ViewParams::default());
+            let z = t.rotation * Vector3::z();
+            let tilt = (-z.z).acos().to_degrees();
+            assert!((19.9..=40.1).contains(&tilt), "tilt {tilt}");
+            assert!((0.5..=0.7).contains(&t.translation.vector.z));
+        }
+    }
+}
