@@ -11,7 +11,8 @@
 //! cargo run --release --example quickstart -- --seed 7 --click 320,240
 //! ```
 //!
-//! Writes `out/quickstart/overlay.png`, `grasps.npy` (graspnet `(N, 17)` float64, camera
+//! Writes `out/quickstart/overlay.png` (and `overlay_zoom.png`, the target enlarged),
+//! `grasps.npy` (graspnet `(N, 17)` float64, camera
 //! frame) and `frame/` (`rgb.png`, `depth.png`, `camera.json`, `mask.png`: the target
 //! the click plugin found). With `--json` the last line printed is
 //! `{"detector", "seed", "target_id", "n_grasps", "on_target_fraction",
@@ -53,6 +54,50 @@ struct Args {
     /// Output folder.
     #[arg(long, default_value = "out/quickstart")]
     out: PathBuf,
+}
+
+/// The target's neighbourhood enlarged 3×, grasps drawn at that resolution.
+fn zoom_on_target(
+    rgb: &tog::core::RgbImage,
+    intrinsics: &CameraIntrinsics,
+    grasps: &tog::core::GraspSet,
+    mask: &tog::core::Mask,
+) -> Result<Option<tog::core::RgbImage>> {
+    const FACTOR: u32 = 3;
+    const SIDE: u32 = 200;
+    let Some((cu, cv)) = mask.centroid() else {
+        return Ok(None);
+    };
+    let u0 = (cu as u32)
+        .saturating_sub(SIDE / 2)
+        .min(intrinsics.width.saturating_sub(SIDE));
+    let v0 = (cv as u32)
+        .saturating_sub(SIDE / 2)
+        .min(intrinsics.height.saturating_sub(SIDE));
+    let outline = draw_grasps(
+        rgb,
+        intrinsics,
+        &tog::core::GraspSet::new(),
+        Some(mask),
+        &OverlayStyle::default(),
+    );
+    let crop = outline.crop(u0, v0, SIDE, SIDE)?.upscaled(FACTOR);
+    // pixel centres: old pixel u lands at FACTOR·u + (FACTOR − 1)/2 in the enlarged crop
+    let k = intrinsics.cropped(u0, v0, crop.width() / FACTOR, crop.height() / FACTOR)?;
+    let f = f64::from(FACTOR);
+    let zoomed = CameraIntrinsics::new(
+        k.fx * f,
+        k.fy * f,
+        k.cx * f + (f - 1.0) / 2.0,
+        k.cy * f + (f - 1.0) / 2.0,
+        crop.width(),
+        crop.height(),
+    )?;
+    let style = OverlayStyle {
+        thickness: 2,
+        ..OverlayStyle::default()
+    };
+    Ok(Some(draw_grasps(&crop, &zoomed, grasps, None, &style)))
 }
 
 fn parse_click(s: &str) -> Result<(f64, f64), String> {
@@ -145,6 +190,9 @@ fn main() -> Result<()> {
         &OverlayStyle::default(),
     );
     write_png(&args.out.join("overlay.png"), &overlay)?;
+    if let Some(zoom) = zoom_on_target(frame.rgb(), &intrinsics, &grasps, &target.mask)? {
+        write_png(&args.out.join("overlay_zoom.png"), &zoom)?;
+    }
     grasps.write_npy(args.out.join("grasps.npy"))?;
     write_frame_folder(&args.out.join("frame"), frame, Some(&target.mask))?;
 

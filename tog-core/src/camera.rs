@@ -126,6 +126,18 @@ impl CameraIntrinsics {
         )
     }
 
+    /// The same camera for the sub-image `[u0, u0 + width) × [v0, v0 + height)`.
+    pub fn cropped(&self, u0: u32, v0: u32, width: u32, height: u32) -> Result<Self> {
+        Self::new(
+            self.fx,
+            self.fy,
+            self.cx - f64::from(u0),
+            self.cy - f64::from(v0),
+            width,
+            height,
+        )
+    }
+
     /// The 3×3 camera matrix `K`.
     pub fn matrix(&self) -> Matrix3<f64> {
         Matrix3::new(self.fx, 0.0, self.cx, 0.0, self.fy, self.cy, 0.0, 0.0, 1.0)

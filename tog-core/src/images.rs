@@ -86,6 +86,38 @@ impl RgbImage {
         Some([self.data[i], self.data[i + 1], self.data[i + 2]])
     }
 
+    /// The sub-image `[u0, u0 + width) × [v0, v0 + height)`, clipped to the image.
+    pub fn crop(&self, u0: u32, v0: u32, width: u32, height: u32) -> Result<Self> {
+        let u1 = (u0.saturating_add(width)).min(self.width);
+        let v1 = (v0.saturating_add(height)).min(self.height);
+        let (w, h) = (u1.saturating_sub(u0), v1.saturating_sub(v0));
+        let mut data = Vec::with_capacity(3 * w as usize * h as usize);
+        for v in v0..v1 {
+            let row = 3 * (v as usize * self.width as usize + u0 as usize);
+            data.extend_from_slice(&self.data[row..row + 3 * w as usize]);
+        }
+        Self::new(w, h, data)
+    }
+
+    /// The image enlarged `factor` times with nearest-neighbour sampling (pixel `(u, v)`
+    /// becomes the block starting at `(factor·u, factor·v)`).
+    pub fn upscaled(&self, factor: u32) -> Self {
+        let f = factor.max(1);
+        let (w, h) = (self.width * f, self.height * f);
+        let mut data = Vec::with_capacity(3 * w as usize * h as usize);
+        for v in 0..h {
+            for u in 0..w {
+                let i = 3 * ((v / f) as usize * self.width as usize + (u / f) as usize);
+                data.extend_from_slice(&self.data[i..i + 3]);
+            }
+        }
+        Self {
+            width: w,
+            height: h,
+            data,
+        }
+    }
+
     /// Sets the colour at `(u, v)`; ignored outside the image (drawing clips).
     pub fn put(&mut self, u: i64, v: i64, rgb: [u8; 3]) {
         if u < 0 || v < 0 || u >= i64::from(self.width) || v >= i64::from(self.height) {
@@ -463,6 +495,19 @@ mod tests {
         assert_eq!(d.nearest_valid(5, 5, 2), Some((7, 5)));
         assert_eq!(d.nearest_valid(5, 5, 1), None);
         assert_eq!(d.nearest_valid(9, 9, 3), None);
+    }
+
+    #[test]
+    fn crop_and_upscale() {
+        let img = RgbImage::new(4, 3, (0..36).map(|x| x as u8).collect()).expect("valid");
+        let c = img.crop(1, 1, 2, 5).expect("clipped to the image");
+        assert_eq!(c.size(), (2, 2));
+        assert_eq!(c.get(0, 0), img.get(1, 1));
+        assert_eq!(c.get(1, 1), img.get(2, 2));
+        let up = c.upscaled(3);
+        assert_eq!(up.size(), (6, 6));
+        assert_eq!(up.get(5, 2), c.get(1, 0));
+        assert!(img.crop(9, 9, 2, 2).is_err());
     }
 
     #[test]

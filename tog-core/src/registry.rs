@@ -2,23 +2,31 @@
 //! TOML configuration, so an app can build its pipeline from a config file.
 //!
 //! ```
-//! use tog_core::registry::{Registry, parse_config};
-//! use tog_core::{GraspDetector, AntipodalDetector};
+//! use tog_core::registry::{Registry, detector_registry, parse_config};
+//! use tog_core::{AntipodalDetector, GraspDetector};
 //!
-//! let mut detectors: Registry<dyn GraspDetector> = Registry::new("detector");
-//! detectors.register("antipodal", |cfg| {
-//!     Ok(Box::new(AntipodalDetector::new(parse_config("antipodal", cfg)?)?))
+//! // the built-in detectors, and one more under another name
+//! let mut detectors = detector_registry();
+//! detectors.register("antipodal-wide", |cfg| {
+//!     let mut config: tog_core::AntipodalConfig = parse_config("antipodal-wide", cfg)?;
+//!     config.friction = 0.8;
+//!     Ok(Box::new(AntipodalDetector::new(config)?))
 //! });
 //! let cfg: toml::Value = toml::from_str("num_samples = 200").unwrap();
 //! let d = detectors.build("antipodal", &cfg).unwrap();
 //! assert_eq!(d.name(), "antipodal");
 //! assert!(detectors.build("nope", &cfg).is_err());
+//! // typos in a config are errors, not silently ignored
+//! let typo: toml::Value = toml::from_str("num_sample = 200").unwrap();
+//! assert!(detectors.build("antipodal", &typo).is_err());
 //! ```
 
 use std::collections::BTreeMap;
 
 use serde::de::DeserializeOwned;
 
+use crate::antipodal::AntipodalDetector;
+use crate::detector::GraspDetector;
 use crate::error::{Error, Result};
 
 /// Builds a plugin from its TOML configuration.
@@ -91,4 +99,17 @@ pub fn parse_config<C: DeserializeOwned>(plugin: &str, config: &toml::Value) -> 
 /// An empty TOML table: "all defaults".
 pub fn empty_config() -> toml::Value {
     toml::Value::Table(toml::map::Map::new())
+}
+
+/// A registry holding this crate's detectors: `"antipodal"` ([`AntipodalDetector`],
+/// configured by [`crate::AntipodalConfig`]).
+pub fn detector_registry() -> Registry<dyn GraspDetector> {
+    let mut r: Registry<dyn GraspDetector> = Registry::new("detector");
+    r.register("antipodal", |cfg| {
+        Ok(Box::new(AntipodalDetector::new(parse_config(
+            "antipodal",
+            cfg,
+        )?)?))
+    });
+    r
 }

@@ -1,6 +1,7 @@
 //! Grasps drawn on the camera image: each gripper's outline (two fingers, palm and the
 //! wrist stub) projected with the frame's intrinsics and coloured by score, from red
-//! (worst of the set) to green (best).
+//! (worst of the set) to green (best), the best drawn last and thicker; the target
+//! mask, if given, as its outline.
 
 use std::path::Path;
 
@@ -17,21 +18,21 @@ use crate::images::{Mask, RgbImage};
 pub struct OverlayStyle {
     /// Gripper whose finger length and thickness the outline uses.
     pub gripper: GripperModel,
-    /// Line thickness, pixels.
+    /// Line thickness, pixels (the best grasp gets two more).
     pub thickness: u32,
     /// Draw at most this many grasps (best first); the best is drawn last, on top.
     pub max_grasps: usize,
-    /// Tint for the target mask, if one is drawn.
-    pub mask_tint: [u8; 3],
+    /// Colour of the target mask's outline, if one is drawn.
+    pub mask_color: [u8; 3],
 }
 
 impl Default for OverlayStyle {
     fn default() -> Self {
         Self {
             gripper: GripperModel::robotiq_2f85(),
-            thickness: 2,
+            thickness: 1,
             max_grasps: 30,
-            mask_tint: [255, 255, 0],
+            mask_color: [0, 255, 255],
         }
     }
 }
@@ -46,7 +47,7 @@ pub fn score_color(t: f64) -> [u8; 3] {
     }
 }
 
-/// The image with grasps (and optionally a target mask, tinted) drawn over it.
+/// The image with grasps (and optionally a target mask's outline) drawn over it.
 pub fn draw_grasps(
     image: &RgbImage,
     intrinsics: &CameraIntrinsics,
@@ -56,19 +57,8 @@ pub fn draw_grasps(
 ) -> RgbImage {
     let mut out = image.clone();
     if let Some(mask) = mask {
-        for (u, v) in mask.pixels() {
-            if let Some(c) = out.get(u, v) {
-                let blend = |a: u8, b: u8| ((u16::from(a) + u16::from(b)) / 2) as u8;
-                out.put(
-                    i64::from(u),
-                    i64::from(v),
-                    [
-                        blend(c[0], style.mask_tint[0]),
-                        blend(c[1], style.mask_tint[1]),
-                        blend(c[2], style.mask_tint[2]),
-                    ],
-                );
-            }
+        for (u, v) in mask.boundary().pixels() {
+            out.put(i64::from(u), i64::from(v), style.mask_color);
         }
     }
     let top = grasps.top_k(style.max_grasps);
