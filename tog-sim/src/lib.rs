@@ -1,9 +1,17 @@
 #![doc = include_str!("../README.md")]
 
+#[cfg(feature = "dart")]
+pub mod clutter;
+#[cfg(feature = "dart")]
+pub mod dart;
 pub mod ground_truth;
 pub mod render;
 pub mod scene;
 
+#[cfg(feature = "dart")]
+pub use clutter::{ClutterParams, SettleParams, SettleReport, generate_settled, settle};
+#[cfg(feature = "dart")]
+pub use dart::{DartInfo, dart_info, dart_or_skip};
 pub use ground_truth::{GraspCheck, check_grasp, distance_to_object};
 pub use render::{RenderOutput, render};
 pub use scene::{

@@ -5,7 +5,7 @@
 //! overlapping: boxes upright with a random yaw, cylinders standing or lying, spheres.
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use parry3d_f64::shape::{Ball, Cuboid, Cylinder, Shape};
+use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Shape};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -34,6 +34,13 @@ pub enum Primitive {
         /// Radius.
         radius: f64,
     },
+    /// A capsule (a cylinder with hemispherical caps) along its local z axis.
+    Capsule {
+        /// Radius.
+        radius: f64,
+        /// Half of the straight part's length.
+        half_height: f64,
+    },
 }
 
 impl Primitive {
@@ -53,6 +60,36 @@ impl Primitive {
                 Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
             ),
             Primitive::Sphere { radius } => (Box::new(Ball::new(radius)), Isometry3::identity()),
+            Primitive::Capsule {
+                radius,
+                half_height,
+            } => (
+                Box::new(Capsule::new(
+                    to_parry_vector(&Vector3::new(0.0, 0.0, -half_height)),
+                    to_parry_vector(&Vector3::new(0.0, 0.0, half_height)),
+                    radius,
+                )),
+                Isometry3::identity(),
+            ),
+        }
+    }
+
+    /// Volume, m³.
+    pub fn volume(&self) -> f64 {
+        use std::f64::consts::PI;
+        match *self {
+            Primitive::Box {
+                half_extents: [x, y, z],
+            } => 8.0 * x * y * z,
+            Primitive::Cylinder {
+                radius,
+                half_height,
+            } => PI * radius * radius * 2.0 * half_height,
+            Primitive::Sphere { radius } => 4.0 / 3.0 * PI * radius.powi(3),
+            Primitive::Capsule {
+                radius,
+                half_height,
+            } => PI * radius * radius * 2.0 * half_height + 4.0 / 3.0 * PI * radius.powi(3),
         }
     }
 
@@ -62,6 +99,7 @@ impl Primitive {
             Primitive::Box { .. } => "box",
             Primitive::Cylinder { .. } => "cylinder",
             Primitive::Sphere { .. } => "ball",
+            Primitive::Capsule { .. } => "capsule",
         }
     }
 }

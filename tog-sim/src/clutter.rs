@@ -1,0 +1,361 @@
+//! Cluttered scenes settled in DART (feature `dart`): objects dropped onto the table from
+//! random poses and simulated until everything is at rest.
+//!
+//! Objects are placed one by one at a random table position and orientation, as low as
+//! they fit above the table and the objects already placed (1 cm of air), so they fall a
+//! few centimetres, tumble, lean on and stack on each other. DART (Bullet collision,
+//! dt = 1 ms, friction 0.8, restitution 0, a little rotational damping standing in for
+//! rolling resistance) then runs until all speeds have stayed below
+//! the rest thresholds for `calm_time`. Objects that leave the table are removed; with
+//! fewer than `min_objects` left the drop is redone with a derived seed.
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Rotation3, Translation3, UnitQuaternion};
+use parry3d_f64::query::intersection_test;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use tog_core::geometry::to_parry_pose;
+use tog_core::{Error, Result};
+
+use crate::dart::call_json;
+use crate::scene::{PALETTE, Primitive, SceneObject, TABLE_HALF_EXTENTS, TabletopScene};
+
+/// Physics settings of settling.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SettleParams {
+    /// Time step, seconds.
+    pub dt: f64,
+    /// Give up after this much simulated time, seconds.
+    pub max_time: f64,
+    /// Check speeds every this many steps.
+    pub check_every: usize,
+    /// At rest once every speed stayed below the thresholds this long, seconds.
+    pub calm_time: f64,
+    /// Linear speed threshold, m/s.
+    pub linear_tolerance: f64,
+    /// Angular speed threshold, rad/s.
+    pub angular_tolerance: f64,
+    /// Friction coefficient of objects (DART uses the smaller of a pair's).
+    pub friction: f64,
+    /// Friction coefficient of the table.
+    pub table_friction: f64,
+    /// Density of the objects, kg/m³.
+    pub density: f64,
+    /// Rolling resistance as viscous damping of each object's rotation, expressed as the
+    /// time constant of an object rolling on its outermost point, seconds (DART has no
+    /// rolling friction; without it balls roll until they leave the table). 0 disables.
+    pub rolling_time: f64,
+}
+
+impl Default for SettleParams {
+    fn default() -> Self {
+        Self {
+            dt: 0.001,
+            max_time: 6.0,
+            check_every: 50,
+            calm_time: 0.25,
+            linear_tolerance: 0.002,
+            angular_tolerance: 0.02,
+            friction: 0.8,
+            table_friction: 0.8,
+            density: 600.0,
+            rolling_time: 0.3,
+        }
+    }
+}
+
+/// How settling ended.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SettleReport {
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// Whether everything came to rest within `max_time`.
+    pub at_rest: bool,
+    /// Largest linear speed at the end, m/s.
+    pub max_linear_speed: f64,
+    /// Largest angular speed at the end, rad/s.
+    pub max_angular_speed: f64,
+    /// Ids (in the dropped scene) of objects that left the table and were removed.
+    pub removed: Vec<u16>,
+}
+
+#[derive(Deserialize)]
+struct HelperReply {
+    time: f64,
+    at_rest: bool,
+    max_linear_speed: f64,
+    max_angular_speed: f64,
+    poses: Vec<Vec<f64>>,
+}
+
+fn shape_spec(p: &Primitive) -> serde_json::Value {
+    match *p {
+        Primitive::Box { half_extents } => {
+            json!({"kind": "box", "dims": {"half_extents": half_extents}})
+        }
+        Primitive::Cylinder {
+            radius,
+            half_height,
+        } => {
+            json!({"kind": "cylinder", "dims": {"radius": radius, "half_height": half_height}})
+        }
+        Primitive::Sphere { radius } => json!({"kind": "sphere", "dims": {"radius": radius}}),
+        Primitive::Capsule {
+            radius,
+            half_height,
+        } => {
+            json!({"kind": "capsule", "dims": {"radius": radius, "half_height": half_height}})
+        }
+    }
+}
+
+fn row_major(iso: &Isometry3<f64>) -> Vec<f64> {
+    let m = iso.to_homogeneous();
+    (0..16).map(|i| m[(i / 4, i % 4)]).collect()
+}
+
+fn isometry_from_row_major(v: &[f64]) -> Result<Isometry3<f64>> {
+    if v.len() != 16 || !v.iter().all(|x| x.is_finite()) {
+        return Err(Error::Backend {
+            name: "dartpy".into(),
+            source: format!("DART returned a malformed pose {v:?}").into(),
+        });
+    }
+    let m = Matrix4::from_row_slice(v);
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+    Ok(Isometry3::from_parts(
+        Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r)),
+    ))
+}
+
+/// Simulates `scene` until it is at rest and returns it with the settled poses (objects
+/// that left the table removed and the rest renumbered in order).
+#[tracing::instrument(name = "settle", skip_all, fields(objects = scene.objects.len()))]
+pub fn settle(
+    scene: &TabletopScene,
+    params: &SettleParams,
+) -> Result<(TabletopScene, SettleReport)> {
+    let objects: Vec<serde_json::Value> = scene
+        .objects
+        .iter()
+        .map(|o| {
+            let mut spec = shape_spec(&o.primitive);
+            spec["mass"] = json!(params.density * o.primitive.volume());
+            spec["friction"] = json!(params.friction);
+            spec["pose"] = json!(row_major(&o.pose));
+            spec
+        })
+        .collect();
+    let spec = json!({
+        "dt": params.dt,
+        "gravity": -9.81,
+        "max_time": params.max_time,
+        "check_every": params.check_every,
+        "calm_time": params.calm_time,
+        "lin_tol": params.linear_tolerance,
+        "ang_tol": params.angular_tolerance,
+        "table": {"half_extents": TABLE_HALF_EXTENTS, "friction": params.table_friction},
+        "rolling_time": params.rolling_time,
+        "objects": objects,
+    });
+    let reply: HelperReply = serde_json::from_str(&call_json("settle", &spec.to_string())?)
+        .map_err(|e| Error::Backend {
+            name: "dartpy".into(),
+            source: format!("unreadable reply from the DART helper: {e}").into(),
+        })?;
+    if reply.poses.len() != scene.objects.len() {
+        return Err(Error::Backend {
+            name: "dartpy".into(),
+            source: format!(
+                "DART returned {} poses for {} objects",
+                reply.poses.len(),
+                scene.objects.len()
+            )
+            .into(),
+        });
+    }
+    let mut settled = Vec::with_capacity(scene.objects.len());
+    let mut removed = Vec::new();
+    for (o, pose) in scene.objects.iter().zip(&reply.poses) {
+        let pose = isometry_from_row_major(pose)?;
+        let t = pose.translation.vector;
+        let on_table =
+            t.x.abs() < TABLE_HALF_EXTENTS[0] && t.y.abs() < TABLE_HALF_EXTENTS[1] && t.z > -0.01;
+        if on_table {
+            settled.push(SceneObject {
+                id: settled.len() as u16,
+                pose,
+                ..o.clone()
+            });
+        } else {
+            removed.push(o.id);
+        }
+    }
+    tracing::debug!(
+        time = reply.time,
+        at_rest = reply.at_rest,
+        removed = removed.len(),
+        "settled"
+    );
+    Ok((
+        TabletopScene {
+            seed: scene.seed,
+            objects: settled,
+        },
+        SettleReport {
+            time: reply.time,
+            at_rest: reply.at_rest,
+            max_linear_speed: reply.max_linear_speed,
+            max_angular_speed: reply.max_angular_speed,
+            removed,
+        },
+    ))
+}
+
+/// Parameters of dropped clutter.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClutterParams {
+    /// Fewest objects.
+    pub min_objects: usize,
+    /// Most objects.
+    pub max_objects: usize,
+    /// Drop positions lie in `[-spread, spread]²`, metres.
+    pub spread: f64,
+    /// Physics.
+    pub settle: SettleParams,
+}
+
+impl Default for ClutterParams {
+    fn default() -> Self {
+        Self {
+            min_objects: 4,
+            max_objects: 8,
+            spread: 0.12,
+            settle: SettleParams::default(),
+        }
+    }
+}
+
+/// A random graspable primitive (every one fits an 85 mm gripper across some direction).
+fn sample_dropped_primitive(rng: &mut ChaCha8Rng) -> Primitive {
+    match rng.random_range(0..10) {
+        0..=3 => Primitive::Box {
+            half_extents: [
+                rng.random_range(0.015..0.034),
+                rng.random_range(0.015..0.034),
+                rng.random_range(0.02..0.05),
+            ],
+        },
+        4..=6 => Primitive::Cylinder {
+            radius: rng.random_range(0.015..0.033),
+            half_height: rng.random_range(0.025..0.065),
+        },
+        7 => Primitive::Capsule {
+            radius: rng.random_range(0.015..0.03),
+            half_height: rng.random_range(0.015..0.04),
+        },
+        _ => Primitive::Sphere {
+            radius: rng.random_range(0.02..0.035),
+        },
+    }
+}
+
+/// Drops 4–8 objects (`params`) onto the table and settles them in DART; the same seed
+/// gives the same scene.
+pub fn generate_settled(
+    seed: u64,
+    params: &ClutterParams,
+) -> Result<(TabletopScene, SettleReport)> {
+    if params.min_objects == 0
+        || params.min_objects > params.max_objects
+        || params.max_objects > PALETTE.len()
+    {
+        return Err(Error::invalid_argument(
+            "clutter params",
+            format!(
+                "need 1 <= min_objects <= max_objects <= {}, got {}..={}",
+                PALETTE.len(),
+                params.min_objects,
+                params.max_objects
+            ),
+        ));
+    }
+    for attempt in 0..5u64 {
+        let dropped = drop_scene(seed, attempt, params);
+        let (scene, report) = settle(&dropped, &params.settle)?;
+        if scene.objects.len() >= params.min_objects {
+            return Ok((TabletopScene { seed, ..scene }, report));
+        }
+        tracing::debug!(
+            seed,
+            attempt,
+            left = scene.objects.len(),
+            "too many objects fell off; dropping again"
+        );
+    }
+    Err(Error::invalid_argument(
+        "clutter params",
+        format!("objects kept falling off the table for seed {seed}; reduce spread"),
+    ))
+}
+
+/// The unsettled drop: random poses as low as they fit, 1 cm above whatever is below.
+fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ attempt);
+    let n = rng.random_range(params.min_objects..=params.max_objects);
+    let mut palette = PALETTE.to_vec();
+    palette.shuffle(&mut rng);
+    let scene_so_far = TabletopScene {
+        seed,
+        objects: Vec::new(),
+    };
+    let (table, table_pose) = scene_so_far.table();
+    let mut objects: Vec<SceneObject> = Vec::with_capacity(n);
+    for (id, &(color_name, color)) in palette.iter().enumerate().take(n) {
+        let primitive = sample_dropped_primitive(&mut rng);
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        ));
+        let x = rng.random_range(-params.spread..params.spread);
+        let y = rng.random_range(-params.spread..params.spread);
+        let (shape, offset) = primitive.shape_and_offset();
+        // obstacles raised by 1 cm: what fits leaves 1 cm of air below it
+        let fits = |z: f64| {
+            let pose =
+                to_parry_pose(&(Isometry3::from_parts(Translation3::new(x, y, z), q) * offset));
+            let clear_of = |other_shape: &dyn parry3d_f64::shape::Shape, other: &Isometry3<f64>| {
+                !intersection_test(&pose, shape.as_ref(), &to_parry_pose(other), other_shape)
+                    .map(|r| r.intersecting)
+                    .unwrap_or(true)
+            };
+            clear_of(
+                &table,
+                &(Isometry3::translation(0.0, 0.0, 0.01) * table_pose),
+            ) && objects.iter().all(|o| {
+                let (s, p) = o.shape_and_pose();
+                clear_of(s.as_ref(), &(Isometry3::translation(0.0, 0.0, 0.01) * p))
+            })
+        };
+        let mut z = 0.0;
+        while !fits(z) && z < 1.0 {
+            z += 0.005;
+        }
+        objects.push(SceneObject {
+            id: id as u16,
+            category: primitive.category().to_string(),
+            primitive,
+            pose: Isometry3::from_parts(Translation3::new(x, y, z), q),
+            color,
+            color_name: color_name.to_string(),
+        });
+    }
+    TabletopScene { seed, objects }
+}

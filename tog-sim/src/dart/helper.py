@@ -1,0 +1,129 @@
+"""TOG's side of the DART bridge: coarse calls only (a whole scene per call), JSON in and
+out, so Rust never pays for per-body Python round trips. Loaded by tog-sim from its
+embedded copy; not a public Python API."""
+
+import json
+
+import dartpy as dart
+import numpy as np
+
+DART_VERSION = "6.20"
+
+
+def _shape(kind, dims):
+    if kind == "box":
+        return dart.dynamics.BoxShape([2.0 * h for h in dims["half_extents"]])
+    if kind == "cylinder":
+        return dart.dynamics.CylinderShape(dims["radius"], 2.0 * dims["half_height"])
+    if kind == "sphere":
+        return dart.dynamics.SphereShape(dims["radius"])
+    if kind == "capsule":
+        return dart.dynamics.CapsuleShape(dims["radius"], 2.0 * dims["half_height"])
+    raise ValueError(f"unknown shape kind {kind!r}")
+
+
+def _reach(kind, dims):
+    if kind == "box":
+        return float(np.linalg.norm(dims["half_extents"]))
+    if kind in ("cylinder",):
+        return float(np.hypot(dims["radius"], dims["half_height"]))
+    if kind == "capsule":
+        return dims["radius"] + dims["half_height"]
+    return dims["radius"]
+
+
+def _decorate(node, friction):
+    node.createVisualAspect()
+    node.createCollisionAspect()
+    dyn = node.createDynamicsAspect()
+    dyn.setFrictionCoeff(friction)
+    dyn.setRestitutionCoeff(0.0)
+
+
+def _world(spec):
+    world = dart.simulation.World()
+    # Bullet handles every primitive we use (FCL 6.20 has no capsules and lets lying
+    # cylinders sink through boxes); set it before any shape exists.
+    world.getConstraintSolver().setCollisionDetector(dart.collision.BulletCollisionDetector())
+    world.setGravity([0.0, 0.0, spec["gravity"]])
+    world.setTimeStep(spec["dt"])
+    table = dart.dynamics.Skeleton("table")
+    joint, body = table.createWeldJointAndBodyNodePair()
+    half = spec["table"]["half_extents"]
+    _decorate(body.createShapeNode(dart.dynamics.BoxShape([2.0 * h for h in half])), spec["table"]["friction"])
+    offset = dart.math.Isometry3()
+    offset.set_translation([0.0, 0.0, -half[2]])
+    joint.setTransformFromParentBodyNode(offset)
+    world.addSkeleton(table)
+    skels = []
+    for i, obj in enumerate(spec["objects"]):
+        skel = dart.dynamics.Skeleton(f"object_{i}")
+        joint, body = skel.createFreeJointAndBodyNodePair()
+        parts = obj.get("parts") or [{"kind": obj["kind"], "dims": obj["dims"], "offset": None}]
+        inertia = np.zeros((3, 3))
+        for part in parts:
+            shape = _shape(part["kind"], part["dims"])
+            node = body.createShapeNode(shape)
+            if part.get("offset") is not None:
+                node.setRelativeTransform(dart.math.Isometry3(np.array(part["offset"]).reshape(4, 4)))
+            _decorate(node, obj["friction"])
+            inertia += shape.computeInertia(obj["mass"] / len(parts))
+        body.setInertia(dart.dynamics.Inertia(obj["mass"], [0.0, 0.0, 0.0], inertia))
+        # rolling resistance: viscous damping on the free joint's rotational dofs with time
+        # constant `rolling_time` for the object rolling on its outermost point, so balls and
+        # lying cylinders come to rest instead of rolling off the table
+        tau = spec.get("rolling_time")
+        if tau:
+            reach = max(_reach(p["kind"], p["dims"]) for p in parts)
+            damping = (float(np.linalg.eigvalsh(inertia).max()) + obj["mass"] * reach**2) / tau
+            for dof in range(3):
+                joint.setDampingCoefficient(dof, damping)
+        pose = dart.math.Isometry3(np.array(obj["pose"]).reshape(4, 4))
+        skel.setPositions(dart.dynamics.FreeJoint.convertToPositions(pose))
+        world.addSkeleton(skel)
+        skels.append(skel)
+    return world, skels
+
+
+def settle(spec_json):
+    """Drops the objects, steps until everything has been calm for `calm_time` seconds
+    (or `max_time` passes) and returns the final poses, row-major 4x4 each."""
+    spec = json.loads(spec_json)
+    world, skels = _world(spec)
+    dt = spec["dt"]
+    steps_per_check = max(1, int(spec["check_every"]))
+    calm_needed = spec["calm_time"]
+    calm = 0.0
+    time = 0.0
+    limit = [h + 0.05 for h in spec["table"]["half_extents"][:2]]
+    max_lin = max_ang = float("inf")
+    while time < spec["max_time"]:
+        for _ in range(steps_per_check):
+            world.step()
+        time += steps_per_check * dt
+        max_lin = max_ang = 0.0
+        for s in skels:
+            p = np.asarray(s.getPositions())
+            if abs(p[3]) > limit[0] or abs(p[4]) > limit[1] or p[5] < -0.05:
+                continue  # off the table: falling forever, not part of the pile
+            v = np.asarray(s.getVelocities())
+            max_ang = max(max_ang, float(np.abs(v[:3]).max()))
+            max_lin = max(max_lin, float(np.abs(v[3:]).max()))
+        if max_lin < spec["lin_tol"] and max_ang < spec["ang_tol"]:
+            calm += steps_per_check * dt
+            if calm >= calm_needed:
+                break
+        else:
+            calm = 0.0
+    poses = [s.getBodyNode(0).getWorldTransform().matrix().reshape(-1).tolist() for s in skels]
+    speeds = [float(np.abs(np.asarray(s.getVelocities())).max()) for s in skels]
+    return json.dumps(
+        {
+            "time": time,
+            "at_rest": calm >= calm_needed,
+            "max_linear_speed": max_lin,
+            "max_angular_speed": max_ang,
+            "poses": poses,
+            "speeds": speeds,
+        }
+    )
