@@ -7,6 +7,7 @@ pub mod dart;
 pub mod ground_truth;
 pub mod render;
 pub mod scene;
+pub mod sensor;
 
 #[cfg(feature = "dart")]
 pub use clutter::{ClutterParams, SettleParams, SettleReport, generate_settled, settle};
@@ -18,3 +19,4 @@ pub use scene::{
     Primitive, SceneObject, SceneParams, TabletopScene, ViewParams, sample_camera_pose,
     visible_center,
 };
+pub use sensor::{CapParams, SensorModel, cap_views};

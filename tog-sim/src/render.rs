@@ -3,7 +3,9 @@
 //!
 //! Rays go through integer pixel coordinates (pixel centres, as graspnetAPI
 //! back-projects); the shapes sit in a parry BVH; rows are rendered in parallel with
-//! rayon. The output is noise-free (the sensor model comes with the data engine).
+//! rayon. Objects carry a faint procedural texture fixed in their own frame (so it moves
+//! with them and differs between views), the table a checkerboard. The output is
+//! noise-free; [`crate::sensor::SensorModel`] adds a depth camera's noise.
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::bounding_volume::Aabb;
@@ -142,6 +144,44 @@ pub fn render(
         frame,
         labels: LabelImage::new(w, h, labels)?,
     })
+}
+
+/// ±8 % brightness from smooth value noise at a 1 cm scale, seeded by the label.
+fn object_texture(color: [u8; 3], p: &Vector3<f64>, label: u16) -> [u8; 3] {
+    let n = value_noise(&(p / 0.01), u64::from(label));
+    let k = 1.0 + 0.16 * (n - 0.5);
+    color.map(|c| (f64::from(c) * k).round().clamp(0.0, 255.0) as u8)
+}
+
+/// Trilinear value noise in [0, 1] from a hash of the integer lattice.
+fn value_noise(p: &Vector3<f64>, seed: u64) -> f64 {
+    let hash = |x: i64, y: i64, z: i64| -> f64 {
+        let mut h = seed ^ 0x9e37_79b9_7f4a_7c15;
+        for c in [x, y, z] {
+            h = (h ^ c as u64).wrapping_mul(0x100_0000_01b3).rotate_left(29);
+        }
+        (h >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let (fx, fy, fz) = (p.x.floor(), p.y.floor(), p.z.floor());
+    let (tx, ty, tz) = (p.x - fx, p.y - fy, p.z - fz);
+    let s = |t: f64| t * t * (3.0 - 2.0 * t);
+    let (sx, sy, sz) = (s(tx), s(ty), s(tz));
+    let (ix, iy, iz) = (fx as i64, fy as i64, fz as i64);
+    let lerp = |a: f64, b: f64, t: f64| a + (b - a) * t;
+    let c = |dx, dy, dz| hash(ix + dx, iy + dy, iz + dz);
+    lerp(
+        lerp(
+            lerp(c(0, 0, 0), c(1, 0, 0), sx),
+            lerp(c(0, 1, 0), c(1, 1, 0), sx),
+            sy,
+        ),
+        lerp(
+            lerp(c(0, 0, 1), c(1, 0, 1), sx),
+            lerp(c(0, 1, 1), c(1, 1, 1), sx),
+            sy,
+        ),
+        sz,
+    )
 }
 
 /// A faint 5 cm checkerboard so the table is not a flat colour.
