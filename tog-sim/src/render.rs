@@ -109,7 +109,10 @@ pub fn render(
                         let albedo = if b.textured {
                             table_texture(b.color, &p)
                         } else {
-                            b.color
+                            let local = from_parry_vector(
+                                b.pose.inverse_transform_point(to_parry_vector(&p)),
+                            );
+                            object_texture(b.color, &local, b.label)
                         };
                         let shade = AMBIENT + (1.0 - AMBIENT) * normal.dot(&light).max(0.0);
                         rgb.extend(albedo.map(|c| (f64::from(c) * shade).round().min(255.0) as u8));
