@@ -348,14 +348,12 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         while !fits(z) && z < 1.0 {
             z += 0.005;
         }
-        objects.push(SceneObject {
-            id: id as u16,
-            category: primitive.category().to_string(),
+        objects.push(SceneObject::new(
+            id as u16,
             primitive,
-            pose: Isometry3::from_parts(Translation3::new(x, y, z), q),
-            color,
-            color_name: color_name.to_string(),
-        });
+            Isometry3::from_parts(Translation3::new(x, y, z), q),
+            (color_name, color),
+        ));
     }
     TabletopScene { seed, objects }
 }

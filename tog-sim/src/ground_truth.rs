@@ -107,16 +107,14 @@ mod tests {
     fn one_box() -> TabletopScene {
         TabletopScene {
             seed: 0,
-            objects: vec![SceneObject {
-                id: 0,
-                primitive: Primitive::Box {
+            objects: vec![SceneObject::new(
+                0,
+                Primitive::Box {
                     half_extents: [0.02, 0.02, 0.03],
                 },
-                pose: Isometry3::translation(0.0, 0.0, 0.03),
-                color: [200, 0, 0],
-                color_name: "red".into(),
-                category: "box".into(),
-            }],
+                Isometry3::translation(0.0, 0.0, 0.03),
+                ("red", [200, 0, 0]),
+            )],
         }
     }
 

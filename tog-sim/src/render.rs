@@ -203,16 +203,14 @@ mod tests {
     fn a_box_seen_from_straight_above_has_the_right_depth_and_label() {
         let scene = TabletopScene {
             seed: 0,
-            objects: vec![SceneObject {
-                id: 0,
-                primitive: Primitive::Box {
+            objects: vec![SceneObject::new(
+                0,
+                Primitive::Box {
                     half_extents: [0.03, 0.02, 0.025],
                 },
-                pose: Isometry3::translation(0.0, 0.0, 0.025),
-                color: [200, 0, 0],
-                color_name: "red".into(),
-                category: "box".into(),
-            }],
+                Isometry3::translation(0.0, 0.0, 0.025),
+                ("red", [200, 0, 0]),
+            )],
         };
         let k = CameraIntrinsics::d435_640x480();
         let cam = tog_core::geometry::look_at(&Point3::new(0.0, 0.0, 0.6), &Point3::origin());

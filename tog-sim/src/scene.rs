@@ -122,6 +122,24 @@ pub struct SceneObject {
 }
 
 impl SceneObject {
+    /// An object with a palette colour (`(name, rgb)`, e.g. from [`PALETTE`]); the
+    /// category comes from the primitive.
+    pub fn new(
+        id: u16,
+        primitive: Primitive,
+        pose: Isometry3<f64>,
+        (color_name, color): (&str, [u8; 3]),
+    ) -> Self {
+        Self {
+            id,
+            category: primitive.category().to_string(),
+            primitive,
+            pose,
+            color,
+            color_name: color_name.to_string(),
+        }
+    }
+
     /// The parry shape and its pose `T_table←shape`.
     pub fn shape_and_pose(&self) -> (Box<dyn Shape>, Isometry3<f64>) {
         let (shape, offset) = self.primitive.shape_and_offset();
@@ -224,14 +242,12 @@ impl TabletopScene {
                 let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                 let pose = Isometry3::new(Vector3::new(x, y, pose_z), Vector3::z() * yaw) * upright;
                 footprints.push((x, y, footprint));
-                objects.push(SceneObject {
-                    id: id as u16,
-                    category: primitive.category().to_string(),
+                objects.push(SceneObject::new(
+                    id as u16,
                     primitive,
                     pose,
-                    color,
-                    color_name: color_name.to_string(),
-                });
+                    (color_name, color),
+                ));
                 continue 'objects;
             }
             break; // the table is full: keep the objects placed so far
