@@ -21,6 +21,7 @@ use tog_core::{Error, Result};
 
 use crate::dart::call_json;
 use crate::scene::{PALETTE, Primitive, SceneObject, TABLE_HALF_EXTENTS, TabletopScene};
+use crate::shape::{ObjectShape, PieceGeometry};
 
 /// Physics settings of settling.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -91,7 +92,42 @@ struct HelperReply {
     poses: Vec<Vec<f64>>,
 }
 
-fn shape_spec(p: &Primitive) -> serde_json::Value {
+/// The DART description of an object: its pieces, mass properties (from parry: exact for
+/// convex pieces, where DART would use the bounding box), friction and pose.
+fn object_spec(o: &SceneObject, params: &SettleParams) -> serde_json::Value {
+    let parts: Vec<serde_json::Value> = o
+        .shape
+        .pieces
+        .iter()
+        .map(|piece| {
+            let mut part = match &piece.geometry {
+                PieceGeometry::Primitive(p) => primitive_spec(p),
+                PieceGeometry::Convex(h) => {
+                    json!({"kind": "convex", "vertices": h.vertices, "faces": h.faces})
+                }
+            };
+            part["offset"] = json!(row_major(&piece.pose));
+            part
+        })
+        .collect();
+    let mp = o.shape.mass_properties(params.density);
+    let (vertices, _) = o.shape.trimesh();
+    let reach = vertices
+        .iter()
+        .map(|v| (v - mp.com).norm())
+        .fold(0.0, f64::max);
+    json!({
+        "parts": parts,
+        "mass": mp.mass,
+        "com": [mp.com.x, mp.com.y, mp.com.z],
+        "inertia": (0..9).map(|i| mp.inertia[(i / 3, i % 3)]).collect::<Vec<_>>(),
+        "reach": reach,
+        "friction": params.friction,
+        "pose": row_major(&o.pose),
+    })
+}
+
+fn primitive_spec(p: &Primitive) -> serde_json::Value {
     match *p {
         Primitive::Box { half_extents } => {
             json!({"kind": "box", "dims": {"half_extents": half_extents}})
@@ -142,13 +178,7 @@ pub fn settle(
     let objects: Vec<serde_json::Value> = scene
         .objects
         .iter()
-        .map(|o| {
-            let mut spec = shape_spec(&o.primitive);
-            spec["mass"] = json!(params.density * o.primitive.volume());
-            spec["friction"] = json!(params.friction);
-            spec["pose"] = json!(row_major(&o.pose));
-            spec
-        })
+        .map(|o| object_spec(o, params))
         .collect();
     let spec = json!({
         "dt": params.dt,
@@ -326,11 +356,11 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         ));
         let x = rng.random_range(-params.spread..params.spread);
         let y = rng.random_range(-params.spread..params.spread);
-        let (shape, offset) = primitive.shape_and_offset();
+        let object_shape = ObjectShape::primitive(primitive);
+        let shape = object_shape.parry_shape();
         // obstacles raised by 1 cm: what fits leaves 1 cm of air below it
         let fits = |z: f64| {
-            let pose =
-                to_parry_pose(&(Isometry3::from_parts(Translation3::new(x, y, z), q) * offset));
+            let pose = to_parry_pose(&Isometry3::from_parts(Translation3::new(x, y, z), q));
             let clear_of = |other_shape: &dyn parry3d_f64::shape::Shape, other: &Isometry3<f64>| {
                 !intersection_test(&pose, shape.as_ref(), &to_parry_pose(other), other_shape)
                     .map(|r| r.intersecting)
@@ -350,7 +380,8 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         }
         objects.push(SceneObject::new(
             id as u16,
-            primitive,
+            object_shape,
+            primitive.category(),
             Isometry3::from_parts(Translation3::new(x, y, z), q),
             (color_name, color),
         ));

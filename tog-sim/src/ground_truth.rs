@@ -62,7 +62,7 @@ pub fn check_grasp(
     let mut collides_with = Vec::new();
     let mut max_penetration: f64 = 0.0;
     let (table, table_pose) = scene.table();
-    let mut bodies: Vec<(String, Box<dyn parry3d_f64::shape::Shape>, Isometry3<f64>)> = scene
+    let mut bodies: Vec<(String, parry3d_f64::shape::SharedShape, Isometry3<f64>)> = scene
         .objects
         .iter()
         .map(|o| {
@@ -74,7 +74,11 @@ pub fn check_grasp(
             )
         })
         .collect();
-    bodies.push(("table".into(), Box::new(table), table_pose));
+    bodies.push((
+        "table".into(),
+        parry3d_f64::shape::SharedShape::new(table),
+        table_pose,
+    ));
     for (name, shape, pose) in &bodies {
         for (part_name, part) in &parts {
             let part_pose = gripper_pose * Translation3::from(part.center.coords);
@@ -107,7 +111,7 @@ mod tests {
     fn one_box() -> TabletopScene {
         TabletopScene {
             seed: 0,
-            objects: vec![SceneObject::new(
+            objects: vec![SceneObject::primitive(
                 0,
                 Primitive::Box {
                     half_extents: [0.02, 0.02, 0.03],

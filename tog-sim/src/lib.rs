@@ -8,6 +8,7 @@ pub mod ground_truth;
 pub mod render;
 pub mod scene;
 pub mod sensor;
+pub mod shape;
 
 #[cfg(feature = "dart")]
 pub use clutter::{ClutterParams, SettleParams, SettleReport, generate_settled, settle};
@@ -20,3 +21,4 @@ pub use scene::{
     visible_center,
 };
 pub use sensor::{CapParams, SensorModel, cap_views};
+pub use shape::{ConvexHull, ObjectShape, Piece, PieceGeometry};

@@ -11,7 +11,7 @@ use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::bounding_volume::Aabb;
 use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 use parry3d_f64::query::Ray;
-use parry3d_f64::shape::Shape;
+use parry3d_f64::shape::SharedShape;
 use rayon::prelude::*;
 use tog_core::geometry::{from_parry_vector, to_parry_point, to_parry_pose, to_parry_vector};
 use tog_core::{CameraIntrinsics, DepthImage, LabelImage, Result, RgbImage, RgbdFrame};
@@ -28,7 +28,7 @@ pub struct RenderOutput {
 }
 
 struct Body {
-    shape: Box<dyn Shape>,
+    shape: SharedShape,
     pose: parry3d_f64::math::Pose,
     color: [u8; 3],
     label: u16,
@@ -66,7 +66,7 @@ pub fn render(
         .collect();
     let (table, table_pose) = scene.table();
     bodies.push(Body {
-        shape: Box::new(table),
+        shape: SharedShape::new(table),
         pose: to_parry_pose(&table_pose),
         color: TABLE_COLOR,
         label: 0,
@@ -203,7 +203,7 @@ mod tests {
     fn a_box_seen_from_straight_above_has_the_right_depth_and_label() {
         let scene = TabletopScene {
             seed: 0,
-            objects: vec![SceneObject::new(
+            objects: vec![SceneObject::primitive(
                 0,
                 Primitive::Box {
                     half_extents: [0.03, 0.02, 0.025],

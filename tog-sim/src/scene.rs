@@ -5,13 +5,15 @@
 //! overlapping: boxes upright with a random yaw, cylinders standing or lying, spheres.
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, Shape};
+use parry3d_f64::shape::{Cuboid, SharedShape};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tog_core::geometry::to_parry_vector;
 use tog_core::{Error, Result};
+
+use crate::shape::ObjectShape;
 
 /// The geometric primitive of an object, metres, in its own frame (z up when upright).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -44,36 +46,6 @@ pub enum Primitive {
 }
 
 impl Primitive {
-    /// The parry shape and its pose in the object's frame (parry cylinders stand along
-    /// y, ours along z: a quarter turn about x).
-    pub fn shape_and_offset(&self) -> (Box<dyn Shape>, Isometry3<f64>) {
-        match *self {
-            Primitive::Box { half_extents } => (
-                Box::new(Cuboid::new(to_parry_vector(&Vector3::from(half_extents)))),
-                Isometry3::identity(),
-            ),
-            Primitive::Cylinder {
-                radius,
-                half_height,
-            } => (
-                Box::new(Cylinder::new(half_height, radius)),
-                Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
-            ),
-            Primitive::Sphere { radius } => (Box::new(Ball::new(radius)), Isometry3::identity()),
-            Primitive::Capsule {
-                radius,
-                half_height,
-            } => (
-                Box::new(Capsule::new(
-                    to_parry_vector(&Vector3::new(0.0, 0.0, -half_height)),
-                    to_parry_vector(&Vector3::new(0.0, 0.0, half_height)),
-                    radius,
-                )),
-                Isometry3::identity(),
-            ),
-        }
-    }
-
     /// Volume, m³.
     pub fn volume(&self) -> f64 {
         use std::f64::consts::PI;
@@ -109,8 +81,8 @@ impl Primitive {
 pub struct SceneObject {
     /// Index in the scene (the label image shows `id + 1`).
     pub id: u16,
-    /// Geometry.
-    pub primitive: Primitive,
+    /// Geometry, object frame.
+    pub shape: ObjectShape,
     /// `T_table←object`.
     pub pose: Isometry3<f64>,
     /// Albedo.
@@ -122,28 +94,43 @@ pub struct SceneObject {
 }
 
 impl SceneObject {
-    /// An object with a palette colour (`(name, rgb)`, e.g. from [`PALETTE`]); the
-    /// category comes from the primitive.
+    /// An object with a palette colour (`(name, rgb)`, e.g. from [`PALETTE`]).
     pub fn new(
         id: u16,
-        primitive: Primitive,
+        shape: ObjectShape,
+        category: &str,
         pose: Isometry3<f64>,
         (color_name, color): (&str, [u8; 3]),
     ) -> Self {
         Self {
             id,
-            category: primitive.category().to_string(),
-            primitive,
+            shape,
+            category: category.to_string(),
             pose,
             color,
             color_name: color_name.to_string(),
         }
     }
 
-    /// The parry shape and its pose `T_table←shape`.
-    pub fn shape_and_pose(&self) -> (Box<dyn Shape>, Isometry3<f64>) {
-        let (shape, offset) = self.primitive.shape_and_offset();
-        (shape, self.pose * offset)
+    /// A single-primitive object; the category comes from the primitive.
+    pub fn primitive(
+        id: u16,
+        primitive: Primitive,
+        pose: Isometry3<f64>,
+        palette: (&str, [u8; 3]),
+    ) -> Self {
+        Self::new(
+            id,
+            ObjectShape::primitive(primitive),
+            primitive.category(),
+            pose,
+            palette,
+        )
+    }
+
+    /// The parry shape and its pose `T_table←object`.
+    pub fn shape_and_pose(&self) -> (SharedShape, Isometry3<f64>) {
+        (self.shape.parry_shape(), self.pose)
     }
 }
 
@@ -242,7 +229,7 @@ impl TabletopScene {
                 let yaw = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
                 let pose = Isometry3::new(Vector3::new(x, y, pose_z), Vector3::z() * yaw) * upright;
                 footprints.push((x, y, footprint));
-                objects.push(SceneObject::new(
+                objects.push(SceneObject::primitive(
                     id as u16,
                     primitive,
                     pose,
@@ -407,7 +394,7 @@ mod tests {
             for (i, o) in a.objects.iter().enumerate() {
                 let (s, p) = o.shape_and_pose();
                 // resting on the table: touching it, not sunk into it
-                let aabb = s.compute_aabb(&to_parry_pose(&p));
+                let aabb = s.as_ref().compute_aabb(&to_parry_pose(&p));
                 assert!(
                     aabb.mins.z.abs() < 1e-9,
                     "seed {seed} object {i} bottom at {}",

@@ -11,8 +11,8 @@ const TOLERANCE: f64 = 0.002;
 
 /// Signed distance between two posed shapes: negative is penetration depth.
 fn signed_distance(
-    a: &(Box<dyn parry3d_f64::shape::Shape>, nalgebra::Isometry3<f64>),
-    b: &(Box<dyn parry3d_f64::shape::Shape>, nalgebra::Isometry3<f64>),
+    a: &(parry3d_f64::shape::SharedShape, nalgebra::Isometry3<f64>),
+    b: &(parry3d_f64::shape::SharedShape, nalgebra::Isometry3<f64>),
 ) -> f64 {
     let (pa, pb) = (to_parry_pose(&a.1), to_parry_pose(&b.1));
     let d = distance(&pa, a.0.as_ref(), &pb, b.0.as_ref())
@@ -28,7 +28,8 @@ fn signed_distance(
 
 fn check(scene: &TabletopScene) {
     let (table, table_pose) = scene.table();
-    let table: (Box<dyn parry3d_f64::shape::Shape>, _) = (Box::new(table), table_pose);
+    let table: (parry3d_f64::shape::SharedShape, _) =
+        (parry3d_f64::shape::SharedShape::new(table), table_pose);
     let shapes: Vec<_> = scene.objects.iter().map(|o| o.shape_and_pose()).collect();
     for (i, s) in shapes.iter().enumerate() {
         let to_table = signed_distance(s, &table);

@@ -3,11 +3,31 @@ out, so Rust never pays for per-body Python round trips. Loaded by tog-sim from 
 embedded copy; not a public Python API."""
 
 import json
+import os
+import shutil
+import tempfile
 
 import dartpy as dart
 import numpy as np
 
 DART_VERSION = "6.20"
+
+
+def _convex_mesh(part, workdir, index):
+    """A MeshShape for a convex piece. dartpy 6.20 cannot build an aiScene from Python,
+    so the hull goes through an OBJ file and DART's URDF loader."""
+    path = os.path.join(workdir, f"piece_{index}.obj")
+    with open(path, "w") as f:
+        for v in part["vertices"]:
+            f.write(f"v {v[0]!r} {v[1]!r} {v[2]!r}\n")
+        for t in part["faces"]:
+            f.write(f"f {t[0] + 1} {t[1] + 1} {t[2] + 1}\n")
+    urdf = (
+        '<robot name="piece"><link name="piece"><collision><geometry>'
+        f'<mesh filename="{path}"/></geometry></collision></link></robot>'
+    )
+    skel = dart.utils.DartLoader().parseSkeletonString(urdf, dart.common.Uri("file://" + workdir + "/"))
+    return skel.getBodyNode(0).getShapeNode(0).getShape()
 
 
 def _shape(kind, dims):
@@ -20,16 +40,6 @@ def _shape(kind, dims):
     if kind == "capsule":
         return dart.dynamics.CapsuleShape(dims["radius"], 2.0 * dims["half_height"])
     raise ValueError(f"unknown shape kind {kind!r}")
-
-
-def _reach(kind, dims):
-    if kind == "box":
-        return float(np.linalg.norm(dims["half_extents"]))
-    if kind in ("cylinder",):
-        return float(np.hypot(dims["radius"], dims["half_height"]))
-    if kind == "capsule":
-        return dims["radius"] + dims["half_height"]
-    return dims["radius"]
 
 
 def _decorate(node, friction):
@@ -56,32 +66,37 @@ def _world(spec):
     joint.setTransformFromParentBodyNode(offset)
     world.addSkeleton(table)
     skels = []
+    workdir = tempfile.mkdtemp(prefix="tog_sim_dart_")
+    mesh_count = 0
     for i, obj in enumerate(spec["objects"]):
         skel = dart.dynamics.Skeleton(f"object_{i}")
         joint, body = skel.createFreeJointAndBodyNodePair()
-        parts = obj.get("parts") or [{"kind": obj["kind"], "dims": obj["dims"], "offset": None}]
-        inertia = np.zeros((3, 3))
-        for part in parts:
-            shape = _shape(part["kind"], part["dims"])
+        for part in obj["parts"]:
+            if part["kind"] == "convex":
+                shape = _convex_mesh(part, workdir, mesh_count)
+                mesh_count += 1
+            else:
+                shape = _shape(part["kind"], part["dims"])
             node = body.createShapeNode(shape)
-            if part.get("offset") is not None:
-                node.setRelativeTransform(dart.math.Isometry3(np.array(part["offset"]).reshape(4, 4)))
+            node.setRelativeTransform(dart.math.Isometry3(np.array(part["offset"]).reshape(4, 4)))
             _decorate(node, obj["friction"])
-            inertia += shape.computeInertia(obj["mass"] / len(parts))
-        body.setInertia(dart.dynamics.Inertia(obj["mass"], [0.0, 0.0, 0.0], inertia))
+        # mass properties come from tog-sim (parry), exact for convex pieces; DART's own
+        # MeshShape inertia is that of the bounding box
+        inertia = np.array(obj["inertia"]).reshape(3, 3)
+        body.setInertia(dart.dynamics.Inertia(obj["mass"], obj["com"], inertia))
         # rolling resistance: viscous damping on the free joint's rotational dofs with time
         # constant `rolling_time` for the object rolling on its outermost point, so balls and
         # lying cylinders come to rest instead of rolling off the table
         tau = spec.get("rolling_time")
         if tau:
-            reach = max(_reach(p["kind"], p["dims"]) for p in parts)
-            damping = (float(np.linalg.eigvalsh(inertia).max()) + obj["mass"] * reach**2) / tau
+            damping = (float(np.linalg.eigvalsh(inertia).max()) + obj["mass"] * obj["reach"] ** 2) / tau
             for dof in range(3):
                 joint.setDampingCoefficient(dof, damping)
         pose = dart.math.Isometry3(np.array(obj["pose"]).reshape(4, 4))
         skel.setPositions(dart.dynamics.FreeJoint.convertToPositions(pose))
         world.addSkeleton(skel)
         skels.append(skel)
+    shutil.rmtree(workdir, ignore_errors=True)  # assimp has read the meshes
     return world, skels
 
 
