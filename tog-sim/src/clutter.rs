@@ -3,7 +3,7 @@
 //!
 //! Objects are placed one by one at a random table position and orientation, as low as
 //! they fit above the table and the objects already placed (1 cm of air), so they fall a
-//! few centimetres, tumble, lean on and stack on each other. DART (Bullet collision,
+//! few centimetres, tumble, lean on and stack on each other. DART (ODE collision,
 //! dt = 1 ms, friction 0.8, restitution 0, a little rotational damping standing in for
 //! rolling resistance) then runs until all speeds have stayed below
 //! the rest thresholds for `calm_time`. Objects that leave the table are removed; with
@@ -20,8 +20,34 @@ use tog_core::geometry::to_parry_pose;
 use tog_core::{Error, Result};
 
 use crate::dart::call_json;
-use crate::scene::{PALETTE, Primitive, SceneObject, TABLE_HALF_EXTENTS, TabletopScene};
-use crate::shape::{ObjectShape, PieceGeometry};
+use crate::objects::{MODELS_PER_SPLIT, Split, model, models_of};
+use crate::scene::{Primitive, SceneObject, TABLE_HALF_EXTENTS, TabletopScene};
+use crate::shape::PieceGeometry;
+
+/// DART's collision detector for settling.
+///
+/// Measured on 30 dropped scenes per split (max penetration between exact shapes after
+/// settling): ODE 0.3 / 0.0 / 0.0 mm (seen / similar / novel); Bullet 31 mm on seen (its
+/// triangle-mesh path lets boxes sink into hulls); FCL 37 mm (and lying cylinders sink).
+/// ODE's capsules sink, so capsules go to ODE as a cylinder and two balls (exactly the
+/// same solid).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CollisionDetector {
+    /// ODE (the default).
+    Ode,
+    /// Bullet.
+    Bullet,
+}
+
+impl CollisionDetector {
+    fn as_str(self) -> &'static str {
+        match self {
+            CollisionDetector::Ode => "ode",
+            CollisionDetector::Bullet => "bullet",
+        }
+    }
+}
 
 /// Physics settings of settling.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -39,12 +65,15 @@ pub struct SettleParams {
     pub linear_tolerance: f64,
     /// Angular speed threshold, rad/s.
     pub angular_tolerance: f64,
-    /// Friction coefficient of objects (DART uses the smaller of a pair's).
+    /// Friction coefficient of objects that are not library models (models carry their
+    /// own; DART uses the smaller of a pair's).
     pub friction: f64,
     /// Friction coefficient of the table.
     pub table_friction: f64,
-    /// Density of the objects, kg/m³.
+    /// Density of objects that are not library models, kg/m³.
     pub density: f64,
+    /// Collision detector.
+    pub collision_detector: CollisionDetector,
     /// Rolling resistance as viscous damping of each object's rotation, expressed as the
     /// time constant of an object rolling on its outermost point, seconds (DART has no
     /// rolling friction; without it balls roll until they leave the table). 0 disables.
@@ -55,7 +84,7 @@ impl Default for SettleParams {
     fn default() -> Self {
         Self {
             dt: 0.001,
-            max_time: 6.0,
+            max_time: 10.0,
             check_every: 50,
             calm_time: 0.25,
             linear_tolerance: 0.002,
@@ -64,6 +93,7 @@ impl Default for SettleParams {
             table_friction: 0.8,
             density: 600.0,
             rolling_time: 0.3,
+            collision_detector: CollisionDetector::Ode,
         }
     }
 }
@@ -81,6 +111,8 @@ pub struct SettleReport {
     pub max_angular_speed: f64,
     /// Ids (in the dropped scene) of objects that left the table and were removed.
     pub removed: Vec<u16>,
+    /// Final largest velocity component of each dropped object (m/s or rad/s).
+    pub speeds: Vec<f64>,
 }
 
 #[derive(Deserialize)]
@@ -90,6 +122,7 @@ struct HelperReply {
     max_linear_speed: f64,
     max_angular_speed: f64,
     poses: Vec<Vec<f64>>,
+    speeds: Vec<f64>,
 }
 
 /// The DART description of an object: its pieces, mass properties (from parry: exact for
@@ -110,7 +143,10 @@ fn object_spec(o: &SceneObject, params: &SettleParams) -> serde_json::Value {
             part
         })
         .collect();
-    let mp = o.shape.mass_properties(params.density);
+    let model = o.model.and_then(|id| model(id).ok());
+    let density = model.map_or(params.density, |m| m.density);
+    let friction = model.map_or(params.friction, |m| m.friction);
+    let mp = o.shape.mass_properties(density);
     let (vertices, _) = o.shape.trimesh();
     let reach = vertices
         .iter()
@@ -122,7 +158,7 @@ fn object_spec(o: &SceneObject, params: &SettleParams) -> serde_json::Value {
         "com": [mp.com.x, mp.com.y, mp.com.z],
         "inertia": (0..9).map(|i| mp.inertia[(i / 3, i % 3)]).collect::<Vec<_>>(),
         "reach": reach,
-        "friction": params.friction,
+        "friction": friction,
         "pose": row_major(&o.pose),
     })
 }
@@ -190,6 +226,7 @@ pub fn settle(
         "ang_tol": params.angular_tolerance,
         "table": {"half_extents": TABLE_HALF_EXTENTS, "friction": params.table_friction},
         "rolling_time": params.rolling_time,
+        "detector": params.collision_detector.as_str(),
         "objects": objects,
     });
     let reply: HelperReply = serde_json::from_str(&call_json("settle", &spec.to_string())?)
@@ -242,6 +279,7 @@ pub fn settle(
             max_linear_speed: reply.max_linear_speed,
             max_angular_speed: reply.max_angular_speed,
             removed,
+            speeds: reply.speeds,
         },
     ))
 }
@@ -256,6 +294,8 @@ pub struct ClutterParams {
     pub max_objects: usize,
     /// Drop positions lie in `[-spread, spread]²`, metres.
     pub spread: f64,
+    /// Which split's models to drop.
+    pub split: Split,
     /// Physics.
     pub settle: SettleParams,
 }
@@ -266,32 +306,9 @@ impl Default for ClutterParams {
             min_objects: 4,
             max_objects: 8,
             spread: 0.12,
+            split: Split::Seen,
             settle: SettleParams::default(),
         }
-    }
-}
-
-/// A random graspable primitive (every one fits an 85 mm gripper across some direction).
-fn sample_dropped_primitive(rng: &mut ChaCha8Rng) -> Primitive {
-    match rng.random_range(0..10) {
-        0..=3 => Primitive::Box {
-            half_extents: [
-                rng.random_range(0.015..0.034),
-                rng.random_range(0.015..0.034),
-                rng.random_range(0.02..0.05),
-            ],
-        },
-        4..=6 => Primitive::Cylinder {
-            radius: rng.random_range(0.015..0.033),
-            half_height: rng.random_range(0.025..0.065),
-        },
-        7 => Primitive::Capsule {
-            radius: rng.random_range(0.015..0.03),
-            half_height: rng.random_range(0.015..0.04),
-        },
-        _ => Primitive::Sphere {
-            radius: rng.random_range(0.02..0.035),
-        },
     }
 }
 
@@ -303,15 +320,13 @@ pub fn generate_settled(
 ) -> Result<(TabletopScene, SettleReport)> {
     if params.min_objects == 0
         || params.min_objects > params.max_objects
-        || params.max_objects > PALETTE.len()
+        || params.max_objects > MODELS_PER_SPLIT
     {
         return Err(Error::invalid_argument(
             "clutter params",
             format!(
                 "need 1 <= min_objects <= max_objects <= {}, got {}..={}",
-                PALETTE.len(),
-                params.min_objects,
-                params.max_objects
+                MODELS_PER_SPLIT, params.min_objects, params.max_objects
             ),
         ));
     }
@@ -334,20 +349,20 @@ pub fn generate_settled(
     ))
 }
 
-/// The unsettled drop: random poses as low as they fit, 1 cm above whatever is below.
+/// The unsettled drop: distinct models of the split at random poses, each as low as it
+/// fits, 1 cm above whatever is below.
 fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene {
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ attempt);
     let n = rng.random_range(params.min_objects..=params.max_objects);
-    let mut palette = PALETTE.to_vec();
-    palette.shuffle(&mut rng);
-    let scene_so_far = TabletopScene {
+    let mut models = models_of(params.split);
+    models.shuffle(&mut rng);
+    let (table, table_pose) = TabletopScene {
         seed,
         objects: Vec::new(),
-    };
-    let (table, table_pose) = scene_so_far.table();
+    }
+    .table();
     let mut objects: Vec<SceneObject> = Vec::with_capacity(n);
-    for (id, &(color_name, color)) in palette.iter().enumerate().take(n) {
-        let primitive = sample_dropped_primitive(&mut rng);
+    for (id, model) in models.into_iter().enumerate().take(n) {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
             rng.random_range(-1.0..1.0),
             rng.random_range(-1.0..1.0),
@@ -356,8 +371,7 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         ));
         let x = rng.random_range(-params.spread..params.spread);
         let y = rng.random_range(-params.spread..params.spread);
-        let object_shape = ObjectShape::primitive(primitive);
-        let shape = object_shape.parry_shape();
+        let shape = model.shape.parry_shape();
         // obstacles raised by 1 cm: what fits leaves 1 cm of air below it
         let fits = |z: f64| {
             let pose = to_parry_pose(&Isometry3::from_parts(Translation3::new(x, y, z), q));
@@ -378,12 +392,10 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         while !fits(z) && z < 1.0 {
             z += 0.005;
         }
-        objects.push(SceneObject::new(
+        objects.push(SceneObject::of_model(
             id as u16,
-            object_shape,
-            primitive.category(),
+            model,
             Isometry3::from_parts(Translation3::new(x, y, z), q),
-            (color_name, color),
         ));
     }
     TabletopScene { seed, objects }

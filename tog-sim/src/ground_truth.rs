@@ -3,8 +3,8 @@
 //! gripper's boxes intersect any object or the table.
 
 use nalgebra::{Isometry3, Point3, Translation3};
-use parry3d_f64::query::{contact, intersection_test};
-use parry3d_f64::shape::Cuboid;
+use parry3d_f64::query::{contact, distance, intersection_test};
+use parry3d_f64::shape::{Cuboid, SharedShape};
 use tog_core::geometry::{to_parry_point, to_parry_pose, to_parry_vector};
 use tog_core::{Grasp, GripperModel};
 
@@ -155,5 +155,71 @@ mod tests {
             deep.collides_with.iter().any(|c| c.starts_with("table: ")),
             "{deep:?}"
         );
+    }
+}
+
+/// What touches what in a scene, for checking settled piles.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RestingReport {
+    /// For each object: its largest penetration into the table or another object, metres
+    /// (0 when it only touches), and with what (`None` = the table).
+    pub penetration: Vec<(f64, Option<u16>)>,
+    /// For each object: the gap to its nearest support (table or object), metres; 0 when
+    /// touching.
+    pub support_gap: Vec<f64>,
+}
+
+impl RestingReport {
+    /// The deepest penetration in the scene, metres.
+    pub fn max_penetration(&self) -> f64 {
+        self.penetration.iter().map(|p| p.0).fold(0.0, f64::max)
+    }
+    /// The largest support gap in the scene, metres.
+    pub fn max_support_gap(&self) -> f64 {
+        self.support_gap.iter().copied().fold(0.0, f64::max)
+    }
+}
+
+/// Signed distance between two posed shapes: negative is penetration depth.
+fn signed_distance(a: &(SharedShape, Isometry3<f64>), b: &(SharedShape, Isometry3<f64>)) -> f64 {
+    let (pa, pb) = (to_parry_pose(&a.1), to_parry_pose(&b.1));
+    let d = distance(&pa, a.0.as_ref(), &pb, b.0.as_ref()).map_or(0.0, |d| d.distance);
+    if d > 0.0 {
+        return d;
+    }
+    contact(&pa, a.0.as_ref(), &pb, b.0.as_ref(), 0.0)
+        .ok()
+        .flatten()
+        .map_or(0.0, |c| c.dist.min(0.0))
+}
+
+/// Penetrations and support gaps of every object against the exact geometry of the
+/// others and the table.
+pub fn resting_report(scene: &TabletopScene) -> RestingReport {
+    let (t, tp) = scene.table();
+    let table = (SharedShape::new(t), tp);
+    let shapes: Vec<_> = scene.objects.iter().map(|o| o.shape_and_pose()).collect();
+    let mut penetration = Vec::with_capacity(shapes.len());
+    let mut support_gap = Vec::with_capacity(shapes.len());
+    for (i, s) in shapes.iter().enumerate() {
+        let to_table = signed_distance(s, &table);
+        let (mut deepest, mut with, mut gap) = ((-to_table).max(0.0), None, to_table.max(0.0));
+        for (j, other) in shapes.iter().enumerate() {
+            if i == j {
+                continue;
+            }
+            let d = signed_distance(s, other);
+            if -d > deepest {
+                deepest = -d;
+                with = Some(scene.objects[j].id);
+            }
+            gap = gap.min(d.max(0.0));
+        }
+        penetration.push((deepest, with));
+        support_gap.push(gap);
+    }
+    RestingReport {
+        penetration,
+        support_gap,
     }
 }

@@ -91,6 +91,9 @@ pub struct SceneObject {
     pub color_name: String,
     /// Category name ("box").
     pub category: String,
+    /// Library model (`crate::objects`) this object is an instance of, if any.
+    #[serde(default)]
+    pub model: Option<u16>,
 }
 
 impl SceneObject {
@@ -109,6 +112,21 @@ impl SceneObject {
             pose,
             color,
             color_name: color_name.to_string(),
+            model: None,
+        }
+    }
+
+    /// An instance of a library model.
+    pub fn of_model(id: u16, model: &crate::objects::ObjectModel, pose: Isometry3<f64>) -> Self {
+        Self {
+            model: Some(model.id),
+            ..Self::new(
+                id,
+                model.shape.clone(),
+                &model.category,
+                pose,
+                (&model.color_name, model.color),
+            )
         }
     }
 

@@ -99,6 +99,14 @@ impl ObjectShape {
         })
     }
 
+    /// The same shape moved by `t` (every piece's pose becomes `t · pose`).
+    pub fn transformed(mut self, t: &Isometry3<f64>) -> Self {
+        for p in &mut self.pieces {
+            p.pose = t * p.pose;
+        }
+        self
+    }
+
     /// Adds a piece.
     pub fn with(mut self, geometry: PieceGeometry, pose: Isometry3<f64>) -> Self {
         self.pieces.push(Piece { geometry, pose });
@@ -123,7 +131,10 @@ impl ObjectShape {
         let parts: Vec<_> = self
             .pieces
             .iter()
-            .map(|p| (p.pose, piece_shape(&p.geometry)))
+            .map(|p| {
+                let (offset, shape) = piece_shape(&p.geometry);
+                (p.pose * offset, shape)
+            })
             .collect();
         match parts.as_slice() {
             [(pose, shape)] if *pose == Isometry3::identity() => shape.clone(),
@@ -169,31 +180,35 @@ impl ObjectShape {
     }
 }
 
-fn piece_shape(g: &PieceGeometry) -> SharedShape {
+/// The parry shape of a piece and the pose of that shape in the piece frame (parry
+/// cylinders stand along y, ours along z: a quarter turn about x).
+fn piece_shape(g: &PieceGeometry) -> (Isometry3<f64>, SharedShape) {
+    let id = Isometry3::identity();
     match g {
         PieceGeometry::Primitive(p) => match *p {
-            Primitive::Box { half_extents } => {
-                SharedShape::new(Cuboid::new(to_parry_vector(&Vector3::from(half_extents))))
-            }
-            // parry cylinders stand along y; ours along z
+            Primitive::Box { half_extents } => (
+                id,
+                SharedShape::new(Cuboid::new(to_parry_vector(&Vector3::from(half_extents)))),
+            ),
             Primitive::Cylinder {
                 radius,
                 half_height,
-            } => SharedShape::compound(vec![(
-                to_parry_pose(&Isometry3::rotation(
-                    Vector3::x() * std::f64::consts::FRAC_PI_2,
-                )),
+            } => (
+                Isometry3::rotation(Vector3::x() * std::f64::consts::FRAC_PI_2),
                 SharedShape::new(Cylinder::new(half_height, radius)),
-            )]),
-            Primitive::Sphere { radius } => SharedShape::new(Ball::new(radius)),
+            ),
+            Primitive::Sphere { radius } => (id, SharedShape::new(Ball::new(radius))),
             Primitive::Capsule {
                 radius,
                 half_height,
-            } => SharedShape::new(Capsule::new(
-                to_parry_vector(&Vector3::new(0.0, 0.0, -half_height)),
-                to_parry_vector(&Vector3::new(0.0, 0.0, half_height)),
-                radius,
-            )),
+            } => (
+                id,
+                SharedShape::new(Capsule::new(
+                    to_parry_vector(&Vector3::new(0.0, 0.0, -half_height)),
+                    to_parry_vector(&Vector3::new(0.0, 0.0, half_height)),
+                    radius,
+                )),
+            ),
         },
         PieceGeometry::Convex(h) => {
             let pts: Vec<_> = h
@@ -201,7 +216,10 @@ fn piece_shape(g: &PieceGeometry) -> SharedShape {
                 .iter()
                 .map(|v| to_parry_vector(&Vector3::from(*v)))
                 .collect();
-            SharedShape::convex_hull(&pts).expect("ConvexHull::of checked the hull")
+            (
+                id,
+                SharedShape::convex_hull(&pts).expect("ConvexHull::of checked the hull"),
+            )
         }
     }
 }

@@ -1,63 +1,35 @@
-//! Settled clutter is physically plausible: at rest, no object sunk into another or into
+//! Settled clutter of every split is physically plausible: at rest, no object sunk into another or into
 //! the table by more than 2 mm, every object resting on the table or on another object.
 //! Needs DART (dartpy in a venv, see `scripts/setup-python.sh`); skips without it unless
 //! `TOG_REQUIRE_DART=1`.
 
-use parry3d_f64::query::{contact, distance};
-use tog_core::geometry::to_parry_pose;
-use tog_sim::{ClutterParams, TabletopScene, dart_or_skip, generate_settled};
+use tog_sim::{
+    ClutterParams, Split, TabletopScene, dart_or_skip, generate_settled, resting_report,
+};
 
 const TOLERANCE: f64 = 0.002;
 
-/// Signed distance between two posed shapes: negative is penetration depth.
-fn signed_distance(
-    a: &(parry3d_f64::shape::SharedShape, nalgebra::Isometry3<f64>),
-    b: &(parry3d_f64::shape::SharedShape, nalgebra::Isometry3<f64>),
-) -> f64 {
-    let (pa, pb) = (to_parry_pose(&a.1), to_parry_pose(&b.1));
-    let d = distance(&pa, a.0.as_ref(), &pb, b.0.as_ref())
-        .expect("supported pair")
-        .distance;
-    if d > 0.0 {
-        return d;
-    }
-    contact(&pa, a.0.as_ref(), &pb, b.0.as_ref(), 0.0)
-        .expect("supported pair")
-        .map_or(0.0, |c| c.dist.min(0.0))
-}
-
 fn check(scene: &TabletopScene) {
-    let (table, table_pose) = scene.table();
-    let table: (parry3d_f64::shape::SharedShape, _) =
-        (parry3d_f64::shape::SharedShape::new(table), table_pose);
-    let shapes: Vec<_> = scene.objects.iter().map(|o| o.shape_and_pose()).collect();
-    for (i, s) in shapes.iter().enumerate() {
-        let to_table = signed_distance(s, &table);
+    let r = resting_report(scene);
+    for (i, o) in scene.objects.iter().enumerate() {
+        let (depth, with) = r.penetration[i];
         assert!(
-            to_table >= -TOLERANCE,
-            "seed {}: object {i} sinks {:.1} mm into the table",
+            depth <= TOLERANCE,
+            "seed {}: object {i} ({}) sinks {:.1} mm into {}",
             scene.seed,
-            -to_table * 1e3
+            o.category,
+            depth * 1e3,
+            with.map_or("the table".to_string(), |j| format!(
+                "object {j} ({})",
+                scene.objects[usize::from(j)].category
+            ))
         );
-        let mut support = to_table;
-        for (j, t) in shapes.iter().enumerate() {
-            if i == j {
-                continue;
-            }
-            let d = signed_distance(s, t);
-            assert!(
-                d >= -TOLERANCE,
-                "seed {}: objects {i} and {j} interpenetrate by {:.1} mm",
-                scene.seed,
-                -d * 1e3
-            );
-            support = support.min(d);
-        }
         assert!(
-            support <= TOLERANCE,
-            "seed {}: object {i} floats {:.1} mm above everything",
+            r.support_gap[i] <= TOLERANCE,
+            "seed {}: object {i} ({}) floats {:.1} mm above everything",
             scene.seed,
-            support * 1e3
+            o.category,
+            r.support_gap[i] * 1e3
         );
     }
 }
@@ -67,12 +39,29 @@ fn dropped_clutter_settles_into_a_plausible_pile() {
     if !dart_or_skip("dropped_clutter_settles_into_a_plausible_pile") {
         return;
     }
-    for seed in 0..12 {
-        let (scene, report) = generate_settled(seed, &ClutterParams::default()).expect("settles");
+    // TOG_PHYSICS_SEEDS=100 checks more scenes (default 4 per split, ~10 s)
+    let seeds: u64 = std::env::var("TOG_PHYSICS_SEEDS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(4);
+    for (split, seed) in Split::ALL
+        .into_iter()
+        .flat_map(|s| (0..seeds).map(move |k| (s, k)))
+    {
+        let params = ClutterParams {
+            split,
+            ..ClutterParams::default()
+        };
+        let (scene, report) = generate_settled(seed, &params).expect("settles");
         assert!(
             report.at_rest,
-            "seed {seed}: still moving after {} s: {report:?}",
-            report.time
+            "seed {seed}: still moving after {} s: {report:?}, objects {:?}",
+            report.time,
+            scene
+                .objects
+                .iter()
+                .map(|o| &o.category)
+                .collect::<Vec<_>>()
         );
         assert!(
             (4..=8).contains(&scene.objects.len()),

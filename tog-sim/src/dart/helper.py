@@ -42,6 +42,12 @@ def _shape(kind, dims):
     raise ValueError(f"unknown shape kind {kind!r}")
 
 
+def _attach(body, shape, offset, friction):
+    node = body.createShapeNode(shape)
+    node.setRelativeTransform(dart.math.Isometry3(offset))
+    _decorate(node, friction)
+
+
 def _decorate(node, friction):
     node.createVisualAspect()
     node.createCollisionAspect()
@@ -52,9 +58,12 @@ def _decorate(node, friction):
 
 def _world(spec):
     world = dart.simulation.World()
-    # Bullet handles every primitive we use (FCL 6.20 has no capsules and lets lying
-    # cylinders sink through boxes); set it before any shape exists.
-    world.getConstraintSolver().setCollisionDetector(dart.collision.BulletCollisionDetector())
+    # ODE settles primitives and convex meshes without measurable penetration (Bullet's
+    # and FCL's mesh paths let boxes sink centimetres into hulls); set before any shape.
+    detector = {"bullet": dart.collision.BulletCollisionDetector, "ode": dart.collision.OdeCollisionDetector}[
+        spec.get("detector", "ode")
+    ]
+    world.getConstraintSolver().setCollisionDetector(detector())
     world.setGravity([0.0, 0.0, spec["gravity"]])
     world.setTimeStep(spec["dt"])
     table = dart.dynamics.Skeleton("table")
@@ -75,11 +84,17 @@ def _world(spec):
             if part["kind"] == "convex":
                 shape = _convex_mesh(part, workdir, mesh_count)
                 mesh_count += 1
+                _attach(body, shape, np.array(part["offset"]).reshape(4, 4), obj["friction"])
+            elif part["kind"] == "capsule" and spec.get("detector") == "ode":
+                # ODE's capsules sink; a capsule is exactly a cylinder and two balls
+                r, hh = part["dims"]["radius"], part["dims"]["half_height"]
+                off = np.array(part["offset"]).reshape(4, 4)
+                _attach(body, _shape("cylinder", part["dims"]), off, obj["friction"])
+                for s in (-1.0, 1.0):
+                    m = np.eye(4); m[2, 3] = s * hh
+                    _attach(body, dart.dynamics.SphereShape(r), off @ m, obj["friction"])
             else:
-                shape = _shape(part["kind"], part["dims"])
-            node = body.createShapeNode(shape)
-            node.setRelativeTransform(dart.math.Isometry3(np.array(part["offset"]).reshape(4, 4)))
-            _decorate(node, obj["friction"])
+                _attach(body, _shape(part["kind"], part["dims"]), np.array(part["offset"]).reshape(4, 4), obj["friction"])
         # mass properties come from tog-sim (parry), exact for convex pieces; DART's own
         # MeshShape inertia is that of the bounding box
         inertia = np.array(obj["inertia"]).reshape(3, 3)
