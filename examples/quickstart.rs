@@ -28,7 +28,8 @@ use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
 use tog::guidance::{Cue, Guidance};
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    SceneParams, TabletopScene, ViewParams, check_grasp, render, sample_camera_pose, visible_center,
+    SceneParams, TabletopScene, ViewParams, check_grasps, render, sample_camera_pose,
+    visible_center,
 };
 
 /// A grasp is on the target when its grasp point is this close to the target's surface.
@@ -166,17 +167,19 @@ fn main() -> Result<()> {
     let ms_detect = t0.elapsed().as_secs_f64() * 1e3;
 
     let gripper = detector.config().collision.gripper;
-    let (mut on_target, mut free) = (0usize, 0usize);
-    for g in &grasps {
-        if let Some(id) = target_id {
-            let check = check_grasp(&scene, &camera_pose, g, id, &gripper);
-            on_target += usize::from(check.distance_to_target <= ON_TARGET_M);
-            free += usize::from(check.collision_free());
-        } else {
-            let check = check_grasp(&scene, &camera_pose, g, 0, &gripper);
-            free += usize::from(check.collision_free());
-        }
-    }
+    // an id no object has when the click was on the table: collisions are still checked
+    let checks = check_grasps(
+        &scene,
+        &camera_pose,
+        grasps.as_slice(),
+        target_id.unwrap_or(u16::MAX),
+        &gripper,
+    );
+    let on_target = checks
+        .iter()
+        .filter(|c| c.distance_to_target <= ON_TARGET_M)
+        .count();
+    let free = checks.iter().filter(|c| c.collision_free()).count();
     let n = grasps.len();
     let frac = |k: usize| if n == 0 { 0.0 } else { k as f64 / n as f64 };
 

@@ -6,7 +6,8 @@ use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector, GraspSet};
 use tog::guidance::{Cue, Guidance};
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    SceneParams, TabletopScene, ViewParams, check_grasp, render, sample_camera_pose, visible_center,
+    SceneParams, TabletopScene, ViewParams, check_grasps, render, sample_camera_pose,
+    visible_center,
 };
 
 fn run(seed: u64) -> (usize, f64, f64) {
@@ -28,10 +29,7 @@ fn run(seed: u64) -> (usize, f64, f64) {
     let detector = AntipodalDetector::default();
     let grasps = detector.detect(&out.frame, &target).expect("valid target");
     let gripper = detector.config().collision.gripper;
-    let checks: Vec<_> = grasps
-        .iter()
-        .map(|g| check_grasp(&scene, &camera, g, id, &gripper))
-        .collect();
+    let checks = check_grasps(&scene, &camera, grasps.as_slice(), id, &gripper);
     let n = grasps.len().max(1) as f64;
     let on = checks
         .iter()

@@ -362,6 +362,7 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
     }
     .table();
     let mut objects: Vec<SceneObject> = Vec::with_capacity(n);
+    let mut placed: Vec<(parry3d_f64::shape::SharedShape, Isometry3<f64>)> = Vec::with_capacity(n);
     for (id, model) in models.into_iter().enumerate().take(n) {
         let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
             rng.random_range(-1.0..1.0),
@@ -383,20 +384,22 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
             clear_of(
                 &table,
                 &(Isometry3::translation(0.0, 0.0, 0.01) * table_pose),
-            ) && objects.iter().all(|o| {
-                let (s, p) = o.shape_and_pose();
-                clear_of(s.as_ref(), &(Isometry3::translation(0.0, 0.0, 0.01) * p))
-            })
+            ) && placed
+                .iter()
+                .all(|(s, p)| clear_of(s.as_ref(), &(Isometry3::translation(0.0, 0.0, 0.01) * p)))
         };
         let mut z = 0.0;
         while !fits(z) && z < 1.0 {
             z += 0.005;
         }
-        objects.push(SceneObject::of_model(
+        let object = SceneObject::of_model(
             id as u16,
             model,
             Isometry3::from_parts(Translation3::new(x, y, z), q),
-        ));
+        );
+        // the parry shapes of what is placed, built once instead of at every height tried
+        placed.push(object.shape_and_pose());
+        objects.push(object);
     }
     TabletopScene { seed, objects }
 }

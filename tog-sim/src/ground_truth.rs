@@ -40,7 +40,8 @@ pub fn distance_to_object(scene: &TabletopScene, id: u16, p_table: &Point3<f64>)
 
 /// Checks a grasp given in the camera frame; `camera_pose` is `T_table←camera`. The
 /// gripper is its fingers, palm and approach corridor ([`GripperModel::boxes`]) at the
-/// grasp's width and depth.
+/// grasp's width and depth. For many grasps on one scene use [`check_grasps`], which
+/// builds the scene's shapes once.
 pub fn check_grasp(
     scene: &TabletopScene,
     camera_pose: &Isometry3<f64>,
@@ -48,21 +49,27 @@ pub fn check_grasp(
     target_id: u16,
     gripper: &GripperModel,
 ) -> GraspCheck {
-    let g = grasp.transformed(camera_pose);
-    let distance_to_target =
-        distance_to_object(scene, target_id, &g.point()).unwrap_or(f64::INFINITY);
-    let gripper_pose = g.pose();
-    let b = gripper.boxes(g.width, g.depth);
-    let parts = [
-        ("left finger", b.left),
-        ("right finger", b.right),
-        ("palm", b.palm),
-        ("wrist", b.approach),
-    ];
-    let mut collides_with = Vec::new();
-    let mut max_penetration: f64 = 0.0;
+    check_grasps(
+        scene,
+        camera_pose,
+        std::slice::from_ref(grasp),
+        target_id,
+        gripper,
+    )
+    .pop()
+    .expect("one check per grasp")
+}
+
+/// [`check_grasp`] for every grasp of a slice, in order.
+pub fn check_grasps(
+    scene: &TabletopScene,
+    camera_pose: &Isometry3<f64>,
+    grasps: &[Grasp],
+    target_id: u16,
+    gripper: &GripperModel,
+) -> Vec<GraspCheck> {
     let (table, table_pose) = scene.table();
-    let mut bodies: Vec<(String, parry3d_f64::shape::SharedShape, Isometry3<f64>)> = scene
+    let mut bodies: Vec<(String, SharedShape, Isometry3<f64>)> = scene
         .objects
         .iter()
         .map(|o| {
@@ -74,32 +81,53 @@ pub fn check_grasp(
             )
         })
         .collect();
-    bodies.push((
-        "table".into(),
-        parry3d_f64::shape::SharedShape::new(table),
-        table_pose,
-    ));
-    for (name, shape, pose) in &bodies {
-        for (part_name, part) in &parts {
-            let part_pose = gripper_pose * Translation3::from(part.center.coords);
-            let cuboid = Cuboid::new(to_parry_vector(&part.half_extents));
-            let (p1, p2) = (to_parry_pose(&part_pose), to_parry_pose(pose));
-            let hit = intersection_test(&p1, &cuboid, &p2, shape.as_ref())
-                .map(|r| r.intersecting)
-                .unwrap_or(true);
-            if hit {
-                collides_with.push(format!("{name}: {part_name}"));
-                if let Ok(Some(c)) = contact(&p1, &cuboid, &p2, shape.as_ref(), 0.0) {
-                    max_penetration = max_penetration.max(-c.dist);
+    bodies.push(("table".into(), SharedShape::new(table), table_pose));
+    let target = scene
+        .objects
+        .iter()
+        .position(|o| o.id == target_id)
+        .map(|i| (&bodies[i].1, to_parry_pose(&bodies[i].2)));
+    grasps
+        .iter()
+        .map(|grasp| {
+            let g = grasp.transformed(camera_pose);
+            let distance_to_target = target.as_ref().map_or(f64::INFINITY, |(shape, pose)| {
+                let p = to_parry_point(&g.point());
+                (shape.project_point(pose, p, false).point - p).length()
+            });
+            let gripper_pose = g.pose();
+            let b = gripper.boxes(g.width, g.depth);
+            let parts = [
+                ("left finger", b.left),
+                ("right finger", b.right),
+                ("palm", b.palm),
+                ("wrist", b.approach),
+            ];
+            let mut collides_with = Vec::new();
+            let mut max_penetration: f64 = 0.0;
+            for (name, shape, pose) in &bodies {
+                for (part_name, part) in &parts {
+                    let part_pose = gripper_pose * Translation3::from(part.center.coords);
+                    let cuboid = Cuboid::new(to_parry_vector(&part.half_extents));
+                    let (p1, p2) = (to_parry_pose(&part_pose), to_parry_pose(pose));
+                    let hit = intersection_test(&p1, &cuboid, &p2, shape.as_ref())
+                        .map(|r| r.intersecting)
+                        .unwrap_or(true);
+                    if hit {
+                        collides_with.push(format!("{name}: {part_name}"));
+                        if let Ok(Some(c)) = contact(&p1, &cuboid, &p2, shape.as_ref(), 0.0) {
+                            max_penetration = max_penetration.max(-c.dist);
+                        }
+                    }
                 }
             }
-        }
-    }
-    GraspCheck {
-        distance_to_target,
-        collides_with,
-        max_penetration,
-    }
+            GraspCheck {
+                distance_to_target,
+                collides_with,
+                max_penetration,
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]

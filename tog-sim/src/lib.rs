@@ -18,7 +18,7 @@ pub use clutter::{
 #[cfg(feature = "dart")]
 pub use dart::{DartInfo, dart_info, dart_or_skip};
 pub use ground_truth::{
-    GraspCheck, RestingReport, check_grasp, distance_to_object, resting_report,
+    GraspCheck, RestingReport, check_grasp, check_grasps, distance_to_object, resting_report,
 };
 pub use objects::{ObjectModel, Split, library, model, models_of};
 pub use render::{RenderOutput, render};

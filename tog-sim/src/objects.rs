@@ -304,19 +304,49 @@ fn wall(
     s
 }
 
+/// A vessel of radius `r` and half height `h` with 4 mm walls: a bottom disc and a wall
+/// of 16 sectors, flaring out by `flare` at the rim (0 for a mug).
+fn vessel(r: f64, h: f64, flare: f64) -> ObjectShape {
+    let t = 0.004;
+    let bottom = ObjectShape::primitive(Primitive::Cylinder {
+        radius: r,
+        half_height: t / 2.0,
+    })
+    .transformed(&Isometry3::translation(0.0, 0.0, -h + t / 2.0));
+    wall(bottom, r - t, r, flare, -h, h, 16)
+}
+
+/// Length, width and thickness of an L or T block.
+fn bar_dims(rng: &mut ChaCha8Rng) -> (f64, f64, f64) {
+    (
+        rng.random_range(0.05..0.07),
+        rng.random_range(0.018..0.025),
+        rng.random_range(0.015..0.022),
+    )
+}
+
+/// Two bars of length `l`, width `w`, thickness `t`: one along x centred at
+/// `cross_x`, one along y rising from the origin (L: `cross_x = l/2 − w/2`; T: 0).
+fn bar_block(l: f64, w: f64, t: f64, cross_x: f64) -> ObjectShape {
+    ObjectShape::primitive(Primitive::Box {
+        half_extents: [l / 2.0, w / 2.0, t / 2.0],
+    })
+    .transformed(&Isometry3::translation(cross_x, 0.0, 0.0))
+    .with(
+        PieceGeometry::Primitive(Primitive::Box {
+            half_extents: [w / 2.0, (l - w) / 2.0, t / 2.0],
+        }),
+        Isometry3::translation(0.0, l / 2.0, 0.0),
+    )
+}
+
 fn novel(k: usize, rng: &mut ChaCha8Rng) -> (&'static str, ObjectShape) {
     match k % 6 {
         0 => {
             // a mug: bottom, wall of 16 sectors, a handle of 6 torus sectors
             let r = rng.random_range(0.025..0.032);
             let h = rng.random_range(0.035..0.05);
-            let t = 0.004;
-            let bottom = ObjectShape::primitive(Primitive::Cylinder {
-                radius: r,
-                half_height: t / 2.0,
-            });
-            let bottom = bottom.transformed(&Isometry3::translation(0.0, 0.0, -h + t / 2.0));
-            let mut s = wall(bottom, r - t, r, 0.0, -h, h, 16);
+            let mut s = vessel(r, h, 0.0);
             let (hr, hw) = (rng.random_range(0.013..0.018), 0.005);
             for i in 0..6 {
                 let (b0, b1) = (
@@ -344,14 +374,8 @@ fn novel(k: usize, rng: &mut ChaCha8Rng) -> (&'static str, ObjectShape) {
             // a bowl: bottom disc and a flared wall
             let r = rng.random_range(0.03..0.04);
             let h = rng.random_range(0.018..0.026);
-            let t = 0.004;
-            let bottom = ObjectShape::primitive(Primitive::Cylinder {
-                radius: r,
-                half_height: t / 2.0,
-            });
-            let bottom = bottom.transformed(&Isometry3::translation(0.0, 0.0, -h + t / 2.0));
             let flare = rng.random_range(0.008..0.014);
-            ("bowl", wall(bottom, r - t, r, flare, -h, h, 16))
+            ("bowl", vessel(r, h, flare))
         }
         2 => {
             // a bottle: body, shoulder, neck
@@ -377,42 +401,12 @@ fn novel(k: usize, rng: &mut ChaCha8Rng) -> (&'static str, ObjectShape) {
             ("bottle", s)
         }
         3 => {
-            // an L block
-            let (l, w, t) = (
-                rng.random_range(0.05..0.07),
-                rng.random_range(0.018..0.025),
-                rng.random_range(0.015..0.022),
-            );
-            let s = ObjectShape::primitive(Primitive::Box {
-                half_extents: [l / 2.0, w / 2.0, t / 2.0],
-            });
-            let s = s
-                .transformed(&Isometry3::translation(l / 2.0 - w / 2.0, 0.0, 0.0))
-                .with(
-                    PieceGeometry::Primitive(Primitive::Box {
-                        half_extents: [w / 2.0, (l - w) / 2.0, t / 2.0],
-                    }),
-                    Isometry3::translation(0.0, l / 2.0, 0.0),
-                );
-            ("L block", s)
+            let (l, w, t) = bar_dims(rng);
+            ("L block", bar_block(l, w, t, l / 2.0 - w / 2.0))
         }
         4 => {
-            // a T block
-            let (l, w, t) = (
-                rng.random_range(0.05..0.07),
-                rng.random_range(0.018..0.025),
-                rng.random_range(0.015..0.022),
-            );
-            let s = ObjectShape::primitive(Primitive::Box {
-                half_extents: [l / 2.0, w / 2.0, t / 2.0],
-            })
-            .with(
-                PieceGeometry::Primitive(Primitive::Box {
-                    half_extents: [w / 2.0, (l - w) / 2.0, t / 2.0],
-                }),
-                Isometry3::translation(0.0, l / 2.0, 0.0),
-            );
-            ("T block", s)
+            let (l, w, t) = bar_dims(rng);
+            ("T block", bar_block(l, w, t, 0.0))
         }
         _ if k % 12 == 5 => {
             // a banana: capsules along an arc
