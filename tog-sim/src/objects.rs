@@ -462,6 +462,16 @@ mod tests {
     use super::*;
     use crate::shape::{ObjectShape, mesh_volume};
 
+    /// Width of a point set along a unit direction.
+    fn extent(pts: &[Point3<f64>], d: &Vector3<f64>) -> f64 {
+        let (lo, hi) = pts
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p.coords.dot(d)), hi.max(p.coords.dot(d)))
+            });
+        hi - lo
+    }
+
     #[test]
     fn the_library_is_deterministic_and_complete() {
         let a = library();
@@ -504,12 +514,7 @@ mod tests {
                     .map(|k| {
                         let a = k as f64 * PI / 36.0;
                         let d = Vector3::new(a.cos(), a.sin(), 0.0);
-                        let (lo, hi) = pts
-                            .iter()
-                            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                                (lo.min(p.coords.dot(&d)), hi.max(p.coords.dot(&d)))
-                            });
-                        hi - lo
+                        extent(pts, &d)
                     })
                     .fold(f64::INFINITY, f64::min)
             };
@@ -525,12 +530,7 @@ mod tests {
                             (1.0 - z * z).sqrt() * a.sin(),
                             z,
                         );
-                        let (lo, hi) = pts
-                            .iter()
-                            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
-                                (lo.min(p.coords.dot(&d)), hi.max(p.coords.dot(&d)))
-                            });
-                        hi - lo
+                        extent(pts, &d)
                     })
                     .fold(f64::INFINITY, f64::min)
             };
