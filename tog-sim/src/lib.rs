@@ -1,22 +1,32 @@
 #![doc = include_str!("../README.md")]
 
+pub mod annotate;
 #[cfg(feature = "dart")]
 pub mod clutter;
+pub mod collision_labels;
 #[cfg(feature = "dart")]
 pub mod dart;
+#[cfg(feature = "dart")]
+pub mod dataset;
+pub mod force_closure;
 pub mod ground_truth;
+pub mod model_files;
 pub mod objects;
 pub mod render;
 pub mod scene;
 pub mod sensor;
 pub mod shape;
 
+pub use annotate::{AnnotationParams, annotate_model, annotate_shape, surface_points};
 #[cfg(feature = "dart")]
 pub use clutter::{
     ClutterParams, CollisionDetector, SettleParams, SettleReport, generate_settled, settle,
 };
+pub use collision_labels::{EvalGripper, collision_labels};
 #[cfg(feature = "dart")]
 pub use dart::{DartInfo, dart_info, dart_or_skip};
+#[cfg(feature = "dart")]
+pub use dataset::{DatasetParams, DatasetWriter, SceneReport};
 pub use ground_truth::{
     GraspCheck, RestingReport, check_grasp, check_grasps, distance_to_object, resting_report,
 };

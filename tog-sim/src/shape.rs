@@ -126,16 +126,20 @@ impl ObjectShape {
         }
     }
 
-    /// The parry shape of the union in the object frame.
-    pub fn parry_shape(&self) -> SharedShape {
-        let parts: Vec<_> = self
-            .pieces
+    /// Each piece as a parry shape and its pose in the object frame.
+    pub fn parts(&self) -> Vec<(Isometry3<f64>, SharedShape)> {
+        self.pieces
             .iter()
             .map(|p| {
                 let (offset, shape) = piece_shape(&p.geometry);
                 (p.pose * offset, shape)
             })
-            .collect();
+            .collect()
+    }
+
+    /// The parry shape of the union in the object frame.
+    pub fn parry_shape(&self) -> SharedShape {
+        let parts = self.parts();
         match parts.as_slice() {
             [(pose, shape)] if *pose == Isometry3::identity() => shape.clone(),
             _ => SharedShape::compound(

@@ -172,7 +172,7 @@ pub fn read_frame_folder(dir: &Path) -> Result<(RgbdFrame, Option<Mask>)> {
     Ok((frame, mask))
 }
 
-fn open_image(path: &Path) -> Result<image::DynamicImage> {
+pub(crate) fn open_image(path: &Path) -> Result<image::DynamicImage> {
     let reader = image::ImageReader::open(path).map_err(|e| Error::io(path, e))?;
     let reader = reader
         .with_guessed_format()
@@ -180,14 +180,14 @@ fn open_image(path: &Path) -> Result<image::DynamicImage> {
     reader.decode().map_err(|e| image_error(path, e))
 }
 
-fn image_error(path: &Path, e: image::ImageError) -> Error {
+pub(crate) fn image_error(path: &Path, e: image::ImageError) -> Error {
     match e {
         image::ImageError::IoError(io) => Error::io(path, io),
         other => Error::format(path, other.to_string()),
     }
 }
 
-fn isometry_from_rows(m: &[[f64; 4]; 4], path: &Path) -> Result<Isometry3<f64>> {
+pub(crate) fn isometry_from_rows(m: &[[f64; 4]; 4], path: &Path) -> Result<Isometry3<f64>> {
     let mat = Matrix4::from_fn(|r, c| m[r][c]);
     let rot = mat.fixed_view::<3, 3>(0, 0).into_owned();
     let err = (rot.transpose() * rot - nalgebra::Matrix3::identity()).amax();

@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# Checks the GraspNet-1Billion layout both ways against the real graspnetAPI 1.2.11:
+#  (i)  a dataset written by an independent Python writer (scripts/graspnet/write_replica.py)
+#       is read by the Rust dumper (graspnet_dump) and by graspnetAPI, and both must match
+#       the writer's expected.json;
+#  (ii) a dataset written by the Rust generator (make_dataset) is read by graspnetAPI and
+#       by the Rust dumper, scenes of all three test splits.
+# Creates .venv-graspnet (TOG_GRASPNET_VENV overrides) when graspnetAPI does not import.
+# --replica-only skips cargo and the Rust side: it checks the replica with graspnetAPI and
+# the Python reference dumper only (scripts/graspnet/reference_dump.py).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+replica_only=0
+for arg in "$@"; do
+  case "$arg" in
+    --replica-only) replica_only=1 ;;
+    -h|--help) sed -n '2,10p' "$0"; exit 0 ;;
+    *) echo "check-graspnet.sh: unknown argument $arg" >&2; exit 2 ;;
+  esac
+done
+
+venv="${TOG_GRASPNET_VENV:-.venv-graspnet}"
+if ! "$venv/bin/python" -c "import graspnetAPI" >/dev/null 2>&1; then
+  echo "setting up $venv (graspnetapi 1.2.11, python/requirements-graspnet.txt)" >&2
+  # open3d needs libusb at import time. (No grep -q: with pipefail its early exit would
+  # make ldconfig die of SIGPIPE and look like a miss.)
+  if ! ldconfig -p 2>/dev/null | grep libusb-1.0 >/dev/null; then
+    if [ "$(id -u)" = 0 ]; then
+      apt-get update -qq && apt-get install -y -qq libusb-1.0-0 libgomp1
+    else
+      echo "warning: libusb-1.0 not found and not root; open3d may fail to import" >&2
+    fi
+  fi
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install --quiet --disable-pip-version-check --no-deps graspnetapi==1.2.11
+  "$venv/bin/pip" install --quiet --disable-pip-version-check -r python/requirements-graspnet.txt
+  "$venv/bin/python" -c "import graspnetAPI" >/dev/null 2>&1 || {
+    echo "check-graspnet.sh: graspnetAPI still does not import from $venv:" >&2
+    "$venv/bin/python" -c "import graspnetAPI" >&2
+    exit 1
+  }
+fi
+py="$venv/bin/python"
+
+T="$(mktemp -d)"
+trap 'rm -rf "$T"' EXIT
+
+if [ "$replica_only" = 1 ]; then
+  "$py" scripts/graspnet/write_replica.py --out "$T/replica"
+  "$py" scripts/graspnet/check.py --root "$T/replica" --dump none --split test_seen \
+    --scenes 100 --anns 0,1 --expected "$T/replica/expected.json"
+  "$py" scripts/graspnet/check.py --root "$T/replica" --dump scripts/graspnet/reference_dump.py \
+    --split test_seen --scenes 100 --anns 0,1 --expected "$T/replica/expected.json"
+  exit 0
+fi
+
+cargo build --release --example make_dataset --example graspnet_dump
+bin="${CARGO_TARGET_DIR:-target}/release/examples"
+dump="$bin/graspnet_dump"
+
+echo "== (i) Rust reader on the Python-written replica" >&2
+"$py" scripts/graspnet/write_replica.py --out "$T/replica"
+"$py" scripts/graspnet/check.py --root "$T/replica" --dump "$dump" --split test_seen \
+  --scenes 100 --anns 0,1 --expected "$T/replica/expected.json"
+
+echo "== (ii) graspnetAPI and the Rust reader on the Rust-written dataset" >&2
+"$bin/make_dataset" --out "$T/ours" --scenes-per-split 2 --views 4 --seed 3
+"$py" scripts/graspnet/check.py --root "$T/ours" --dump "$dump" --split test_seen \
+  --scenes 100,101 --anns 0,1,2,3
+"$py" scripts/graspnet/check.py --root "$T/ours" --dump "$dump" --split custom \
+  --scenes 130,160 --anns 0

@@ -1,0 +1,285 @@
+//! Per-scene collision labels (`collision_label/scene_%04d/collision_labels.npz`), with
+//! the gripper graspnetAPI's evaluation uses (`collision_detection`).
+//!
+//! The gripper at a grasp, in its own frame (x approach, y closing, z height, origin at
+//! the grasp point): two fingers `finger_width` wide and `height` high from
+//! `x = −depth_base` to the grasp depth, outside `|y| = width / 2`, and a palm from
+//! `x = −(depth_base + finger_width)` to `−depth_base` across the whole hand. The
+//! obstacles are every object of the scene sampled on its surface every 8 mm (the eval's
+//! voxel size; the grasped object included, as in the eval) and the table top, which a
+//! gripper corner below `z = 0` hits. A grasp is labelled `true` (unusable) when a point
+//! lies in a finger or the palm, when the corner test hits the table, or when fewer than
+//! `empty_thresh` points of the grasped object lie between the fingers (the eval calls
+//! such grasps empty). Grasps scored ≤ 0 are left `false`; loadGrasp drops them anyway.
+
+use nalgebra::{Matrix3, Point3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use tog_core::io::graspnet::{
+    GRASPS_PER_POINT, GraspLabels, NUM_ANGLES, NUM_DEPTHS, NUM_VIEWS, generate_views,
+    viewpoint_params_to_matrix,
+};
+use tog_core::{Error, Result};
+
+use crate::annotate::{angle_of, surface_points};
+use crate::scene::TabletopScene;
+
+/// graspnetAPI's evaluation gripper.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalGripper {
+    /// Finger extent along the height axis, metres.
+    pub height: f64,
+    /// Finger length behind the grasp point, metres.
+    pub depth_base: f64,
+    /// Finger (and palm) thickness, metres.
+    pub finger_width: f64,
+    /// Fewer object points between the fingers make the grasp "empty".
+    pub empty_thresh: usize,
+    /// Voxel size of the obstacle clouds, metres.
+    pub voxel_size: f64,
+}
+
+impl Default for EvalGripper {
+    fn default() -> Self {
+        Self {
+            height: 0.02,
+            depth_base: 0.02,
+            finger_width: 0.01,
+            empty_thresh: 10,
+            voxel_size: 0.008,
+        }
+    }
+}
+
+/// What the gripper meets at one grasp.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GripperContact {
+    /// A point lies inside a finger or the palm.
+    pub collides: bool,
+    /// Points of the grasped object between the fingers.
+    pub inner: usize,
+}
+
+impl EvalGripper {
+    /// Classifies points given in the gripper frame (`[x, y, z]`, `own` = belongs to the
+    /// grasped object) for a grasp of `width` and `depth`.
+    pub fn contact(
+        &self,
+        points: impl IntoIterator<Item = ([f64; 3], bool)>,
+        width: f64,
+        depth: f64,
+    ) -> GripperContact {
+        let (hw, fw, db, hh) = (
+            width / 2.0,
+            self.finger_width,
+            self.depth_base,
+            self.height / 2.0,
+        );
+        let mut out = GripperContact::default();
+        for ([x, y, z], own) in points {
+            if !(z > -hh && z < hh && y > -(hw + fw) && y < hw + fw) {
+                continue;
+            }
+            let along_fingers = x > -db && x < depth;
+            if along_fingers {
+                if y < -hw || y > hw {
+                    out.collides = true;
+                } else if own {
+                    out.inner += 1;
+                }
+            } else if x > -(db + fw) && x < -db {
+                out.collides = true;
+            }
+        }
+        out
+    }
+
+    /// Whether the gripper's bounding box dips below the table top, given the table's
+    /// up axis and height of the gripper origin in the gripper frame.
+    pub fn hits_table(
+        &self,
+        up: &Vector3<f64>,
+        origin_height: f64,
+        width: f64,
+        depth: f64,
+    ) -> bool {
+        let (hw, hh) = (width / 2.0 + self.finger_width, self.height / 2.0);
+        let lowest = [-(self.depth_base + self.finger_width), depth]
+            .iter()
+            .map(|x| x * up.x)
+            .fold(f64::INFINITY, f64::min)
+            - hw * up.y.abs()
+            - hh * up.z.abs();
+        origin_height + lowest < 0.0
+    }
+}
+
+/// The obstacle cloud of a scene in the table frame: each object's surface every
+/// `voxel_size`, with the index of the object each point belongs to.
+pub fn scene_cloud(scene: &TabletopScene, voxel_size: f64) -> Vec<(Point3<f64>, usize)> {
+    scene
+        .objects
+        .iter()
+        .enumerate()
+        .flat_map(|(i, o)| {
+            let seed = u64::from(o.model.unwrap_or(o.id));
+            surface_points(&o.shape, voxel_size, seed)
+                .into_iter()
+                .map(move |p| (o.pose * p, i))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// Collision labels of every object of `scene` (object order), given each object's grasp
+/// labels (`labels[i]` for `scene.objects[i]`).
+#[tracing::instrument(name = "collision_labels", skip_all, fields(objects = scene.objects.len()))]
+pub fn collision_labels(
+    scene: &TabletopScene,
+    labels: &[&GraspLabels],
+    gripper: &EvalGripper,
+) -> Result<Vec<Vec<bool>>> {
+    if labels.len() != scene.objects.len() {
+        return Err(Error::invalid_argument(
+            "labels",
+            format!(
+                "{} label sets for {} objects",
+                labels.len(),
+                scene.objects.len()
+            ),
+        ));
+    }
+    let cloud = scene_cloud(scene, gripper.voxel_size);
+    let views = generate_views(NUM_VIEWS);
+    scene
+        .objects
+        .iter()
+        .zip(labels)
+        .enumerate()
+        .map(|(i, (object, l))| {
+            l.validate()?;
+            let inv = object.pose.inverse();
+            // everything in this object's model frame
+            let local: Vec<([f64; 3], bool)> = cloud
+                .iter()
+                .map(|(p, j)| ((inv * p).coords.into(), *j == i))
+                .collect();
+            let up = inv.rotation * Vector3::z();
+            let table_offset = object.pose.translation.vector.z;
+            let per_point: Vec<Vec<bool>> = l
+                .points
+                .par_iter()
+                .enumerate()
+                .map(|(pi, p)| {
+                    let p = Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+                    let base = pi * GRASPS_PER_POINT;
+                    point_labels(
+                        &p,
+                        &l.scores[base..base + GRASPS_PER_POINT],
+                        &l.offsets[base..base + GRASPS_PER_POINT],
+                        &local,
+                        &views,
+                        &up,
+                        up.dot(&p) + table_offset,
+                        gripper,
+                    )
+                })
+                .collect();
+            Ok(per_point.concat())
+        })
+        .collect()
+}
+
+#[allow(clippy::too_many_arguments)]
+fn point_labels(
+    p: &Vector3<f64>,
+    scores: &[f32],
+    offsets: &[[f32; 3]],
+    cloud: &[([f64; 3], bool)],
+    views: &[Vector3<f64>],
+    up: &Vector3<f64>,
+    origin_height: f64,
+    gripper: &EvalGripper,
+) -> Vec<bool> {
+    let mut out = vec![false; GRASPS_PER_POINT];
+    // the gripper reaches at most this far from its origin
+    let reach = {
+        let x = (gripper.depth_base + gripper.finger_width).max(0.04);
+        let y = 0.05 + gripper.finger_width;
+        (x * x + y * y + gripper.height * gripper.height / 4.0).sqrt() + 1e-6
+    };
+    let near: Vec<(Vector3<f64>, bool)> = cloud
+        .iter()
+        .filter_map(|(q, own)| {
+            let d = Vector3::from(*q) - p;
+            (d.norm() <= reach).then_some((d, *own))
+        })
+        .collect();
+    let mut local: Vec<([f64; 3], bool)> = Vec::with_capacity(near.len());
+    for (v, view) in views.iter().enumerate() {
+        for k in 0..NUM_ANGLES {
+            let first = (v * NUM_ANGLES + k) * NUM_DEPTHS;
+            if !scores[first..first + NUM_DEPTHS].iter().any(|&s| s > 0.0) {
+                continue;
+            }
+            let r: Matrix3<f64> = viewpoint_params_to_matrix(&-view, f64::from(angle_of(k)));
+            let rt = r.transpose();
+            local.clear();
+            local.extend(near.iter().map(|(d, own)| ((rt * d).into(), *own)));
+            let up_local = rt * up;
+            for d in 0..NUM_DEPTHS {
+                let idx = first + d;
+                if scores[idx] <= 0.0 {
+                    continue;
+                }
+                let [_, depth, width] = offsets[idx];
+                let (width, depth) = (f64::from(width), f64::from(depth));
+                let c = gripper.contact(local.iter().copied(), width, depth);
+                out[idx] = c.collides
+                    || c.inner < gripper.empty_thresh
+                    || gripper.hits_table(&up_local, origin_height, width, depth);
+            }
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fingers_palm_and_inside_are_told_apart() {
+        let g = EvalGripper::default();
+        let w = 0.05;
+        let c = g.contact([([0.0, 0.03, 0.0], false)], w, 0.02);
+        assert!(c.collides, "right finger");
+        let c = g.contact([([-0.025, 0.0, 0.0], false)], w, 0.02);
+        assert!(c.collides, "palm");
+        let c = g.contact(
+            [([0.0, 0.0, 0.0], true), ([0.0, 0.03, 0.015], false)],
+            w,
+            0.02,
+        );
+        assert_eq!(
+            c,
+            GripperContact {
+                collides: false,
+                inner: 1
+            },
+            "inside, and above the fingers"
+        );
+        let c = g.contact([([0.03, 0.03, 0.0], false)], w, 0.02);
+        assert!(!c.collides, "beyond the fingertips");
+    }
+
+    #[test]
+    fn a_gripper_pointing_down_hits_the_table_only_when_low() {
+        let g = EvalGripper::default();
+        // approach straight down: the table's up axis is −x in the gripper frame
+        let up = Vector3::new(-1.0, 0.0, 0.0);
+        assert!(!g.hits_table(&up, 0.05, 0.05, 0.02), "tips 3 cm above");
+        assert!(g.hits_table(&up, 0.01, 0.05, 0.02), "tips 1 cm below");
+    }
+}
