@@ -108,7 +108,11 @@ pub fn annotate_shape(
 ) -> Result<GraspLabels> {
     params.validate()?;
     let annotator = Annotator::new(shape, params)?;
-    let points = surface_points(shape, params.point_spacing, seed);
+    let samples = surface_samples(shape, params.point_spacing, seed, 8.0);
+    let points: Vec<Point3<f64>> = samples.iter().map(|(_, p, _)| *p).collect();
+    // a convex shape (one piece) has no grasp whose approach leaves the surface: the
+    // centre would lie outside the tangent plane, hence outside the shape
+    let convex = shape.pieces.len() == 1;
     if points.is_empty() {
         return Err(Error::invalid_argument(
             "shape",
@@ -116,9 +120,9 @@ pub fn annotate_shape(
         ));
     }
     let views = generate_views(NUM_VIEWS);
-    let per_point: Vec<(Vec<[f32; 3]>, Vec<f32>)> = points
+    let per_point: Vec<(Vec<[f32; 3]>, Vec<f32>)> = samples
         .par_iter()
-        .map(|p| annotator.point(p, &views))
+        .map(|(_, p, n)| annotator.point(p, convex.then_some(n), &views))
         .collect();
     let mut offsets = Vec::with_capacity(points.len() * GRASPS_PER_POINT);
     let mut scores = Vec::with_capacity(points.len() * GRASPS_PER_POINT);
@@ -165,6 +169,9 @@ fn surface_samples(
         })
         .collect();
     let total: f64 = areas.iter().sum();
+    if !(total.is_finite() && total > 0.0) {
+        return Vec::new();
+    }
     let samples = ((density * total / (spacing * spacing)).ceil() as usize).max(64);
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7375_7266_6163_6521);
     let mut cumulative = Vec::with_capacity(areas.len());
@@ -223,6 +230,8 @@ struct Annotator<'a> {
     /// Outward planes `(n, d)` of a 26-DOP around the shape, grown by 1 mm: a grasp
     /// centre outside them cannot be straddled by two surface points.
     hull: Vec<(Vector3<f64>, f64)>,
+    /// How far from a grasp centre the jaws start: beyond the whole shape.
+    reach: f64,
     /// Per 1 mm voxel of the surface: whether it lies near an edge (see
     /// [`Annotator::near_edge`]); contacts in voxels without a sample are tested directly.
     edges: std::collections::HashMap<[i64; 3], bool>,
@@ -236,9 +245,6 @@ enum Caster {
     Exact(SharedShape),
     Mesh(Box<TriMesh>),
 }
-
-/// How far out the jaws start, metres (beyond any library object).
-const REACH: f64 = 0.3;
 
 impl<'a> Annotator<'a> {
     fn new(shape: &ObjectShape, params: &'a AnnotationParams) -> Result<Self> {
@@ -279,9 +285,13 @@ impl<'a> Annotator<'a> {
                 Error::invalid_argument("shape", format!("cannot mesh the shape: {e}"))
             })?))
         };
+        let radius = vertices.iter().map(|v| v.coords.norm()).fold(0.0, f64::max);
         let mut annotator = Self {
             caster,
             hull,
+            // centres lie inside the 26-DOP, within √3·radius + 2 mm of the origin: a jaw
+            // starting 3·radius + 1 cm away starts outside
+            reach: 3.0 * radius + 0.01,
             edges: std::collections::HashMap::new(),
             params,
         };
@@ -328,8 +338,8 @@ impl<'a> Annotator<'a> {
     fn hit(&self, origin: &Point3<f64>, dir: &Vector3<f64>) -> Option<(f64, Vector3<f64>)> {
         let ray = Ray::new(to_parry_point(origin), to_parry_vector(dir));
         match &self.caster {
-            Caster::Exact(s) => s.cast_local_ray_and_get_normal(&ray, 2.0 * REACH, true),
-            Caster::Mesh(m) => m.cast_local_ray_and_get_normal(&ray, 2.0 * REACH, true),
+            Caster::Exact(s) => s.cast_local_ray_and_get_normal(&ray, 2.0 * self.reach, true),
+            Caster::Mesh(m) => m.cast_local_ray_and_get_normal(&ray, 2.0 * self.reach, true),
         }
         .map(|h| {
             // the face normal, turned to face the ray: outward for a hit from outside
@@ -362,10 +372,27 @@ impl<'a> Annotator<'a> {
     }
 
     /// Offsets and scores of the grasps at one point, `(view, angle, depth)` order.
-    fn point(&self, p: &Point3<f64>, views: &[Vector3<f64>]) -> (Vec<[f32; 3]>, Vec<f32>) {
+    ///
+    /// `outward_only`: the surface normal of a convex shape; views whose approach points
+    /// out of the surface are invalid without casting a ray.
+    fn point(
+        &self,
+        p: &Point3<f64>,
+        outward_only: Option<&Vector3<f64>>,
+        views: &[Vector3<f64>],
+    ) -> (Vec<[f32; 3]>, Vec<f32>) {
         let mut offsets = Vec::with_capacity(GRASPS_PER_POINT);
         let mut scores = Vec::with_capacity(GRASPS_PER_POINT);
         for view in views {
+            if outward_only.is_some_and(|n| (-view).dot(n) > 1e-9) {
+                for k in 0..NUM_ANGLES {
+                    for d in 0..NUM_DEPTHS {
+                        offsets.push([angle_of(k), depth_of(d), 0.0]);
+                        scores.push(-1.0);
+                    }
+                }
+                continue;
+            }
             for k in 0..NUM_ANGLES {
                 let angle = angle_of(k);
                 let r = viewpoint_params_to_matrix(&-view, f64::from(angle));
@@ -398,14 +425,14 @@ impl<'a> Annotator<'a> {
         if !self.in_hull(c) {
             return (0.0, -1.0);
         }
-        let from_plus = c + y * REACH;
-        let from_minus = c - y * REACH;
+        let from_plus = c + y * self.reach;
+        let from_minus = c - y * self.reach;
         let (Some((t1, n1)), Some((t2, n2))) =
             (self.hit(&from_plus, &-y), self.hit(&from_minus, y))
         else {
             return (0.0, -1.0);
         };
-        let (s_plus, s_minus) = (REACH - t1, t2 - REACH);
+        let (s_plus, s_minus) = (self.reach - t1, t2 - self.reach);
         if !(s_plus > 0.0 && s_minus < 0.0) {
             return (0.0, -1.0);
         }

@@ -11,6 +11,7 @@
 //! lies in a finger or the palm, when the corner test hits the table, or when fewer than
 //! `empty_thresh` points of the grasped object lie between the fingers (the eval calls
 //! such grasps empty). Grasps scored ≤ 0 are left `false`; loadGrasp drops them anyway.
+//! For the labels the gripper is grown by [`LABEL_MARGIN`] (see there).
 
 use nalgebra::{Matrix3, Point3, Vector3};
 use rayon::prelude::*;
@@ -48,6 +49,23 @@ impl Default for EvalGripper {
             finger_width: 0.01,
             empty_thresh: 10,
             voxel_size: 0.008,
+        }
+    }
+}
+
+/// Labels grow the gripper by this much (finger and palm thickness, height, fingertip
+/// reach): the eval voxelises the models' point clouds in each camera frame, so its
+/// points sit up to a few millimetres from the 8 mm surface samples used here, and a
+/// grasp labelled free should stay free there.
+pub const LABEL_MARGIN: f64 = 0.002;
+
+impl EvalGripper {
+    /// The same gripper grown by `m`: fingers and palm `m` thicker outwards, `2m` higher.
+    pub fn inflated(&self, m: f64) -> Self {
+        Self {
+            height: self.height + 2.0 * m,
+            finger_width: self.finger_width + m,
+            ..*self
         }
     }
 }
@@ -133,7 +151,8 @@ pub fn scene_cloud(scene: &TabletopScene, voxel_size: f64) -> Vec<(Point3<f64>, 
 }
 
 /// Collision labels of every object of `scene` (object order), given each object's grasp
-/// labels (`labels[i]` for `scene.objects[i]`).
+/// labels (`labels[i]` for `scene.objects[i]`). The gripper is `gripper` grown by
+/// [`LABEL_MARGIN`]; fingertips reach `LABEL_MARGIN` further too.
 #[tracing::instrument(name = "collision_labels", skip_all, fields(objects = scene.objects.len()))]
 pub fn collision_labels(
     scene: &TabletopScene,
@@ -151,6 +170,7 @@ pub fn collision_labels(
         ));
     }
     let cloud = scene_cloud(scene, gripper.voxel_size);
+    let grown = gripper.inflated(LABEL_MARGIN);
     let views = generate_views(NUM_VIEWS);
     scene
         .objects
@@ -182,7 +202,7 @@ pub fn collision_labels(
                         &views,
                         &up,
                         up.dot(&p) + table_offset,
-                        gripper,
+                        &grown,
                     )
                 })
                 .collect();
@@ -205,8 +225,15 @@ fn point_labels(
     let mut out = vec![false; GRASPS_PER_POINT];
     // the gripper reaches at most this far from its origin
     let reach = {
-        let x = (gripper.depth_base + gripper.finger_width).max(0.04);
-        let y = 0.05 + gripper.finger_width;
+        let (mut depth, mut width) = (0.0f64, 0.0f64);
+        for (s, o) in scores.iter().zip(offsets) {
+            if *s > 0.0 {
+                depth = depth.max(f64::from(o[1]));
+                width = width.max(f64::from(o[2]));
+            }
+        }
+        let x = (gripper.depth_base + gripper.finger_width).max(depth + LABEL_MARGIN);
+        let y = width / 2.0 + gripper.finger_width;
         (x * x + y * y + gripper.height * gripper.height / 4.0).sqrt() + 1e-6
     };
     let near: Vec<(Vector3<f64>, bool)> = cloud
@@ -235,10 +262,10 @@ fn point_labels(
                 }
                 let [_, depth, width] = offsets[idx];
                 let (width, depth) = (f64::from(width), f64::from(depth));
-                let c = gripper.contact(local.iter().copied(), width, depth);
+                let c = gripper.contact(local.iter().copied(), width, depth + LABEL_MARGIN);
                 out[idx] = c.collides
                     || c.inner < gripper.empty_thresh
-                    || gripper.hits_table(&up_local, origin_height, width, depth);
+                    || gripper.hits_table(&up_local, origin_height, width, depth + LABEL_MARGIN);
             }
         }
     }

@@ -157,9 +157,16 @@ impl DatasetWriter {
         for id in split.scene_ids() {
             let dir = self.scene_dir(id);
             let list = dir.join("object_id_list.txt");
-            if !list.exists() {
-                std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-                std::fs::write(&list, "").map_err(|e| Error::io(&list, e))?;
+            std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+            // create_new: never clobbers a list another shard has written meanwhile
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&list)
+            {
+                Ok(_) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {}
+                Err(e) => return Err(Error::io(&list, e)),
             }
         }
         Ok(())
@@ -190,7 +197,10 @@ impl DatasetWriter {
         let labels = annotate_model(m, &self.params.annotation)?;
         let dir = self.root.join("grasp_label");
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
-        labels.write(&path)?;
+        // written beside and renamed: shards writing the same model never expose half a file
+        let tmp = dir.join(format!(".{model_id:03}_labels.npz.{}", std::process::id()));
+        labels.write(&tmp)?;
+        std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))?;
         write_model_files(
             &self.root.join("models").join(format!("{model_id:03}")),
             &m.shape,

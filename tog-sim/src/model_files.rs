@@ -39,8 +39,13 @@ pub fn write_model_files(dir: &Path, shape: &ObjectShape, seed: u64) -> Result<(
     write(&dir.join("textured.sdf"), sdf_text(shape).as_bytes())
 }
 
+/// Writes beside the target and renames, so concurrent shards writing the same model
+/// never expose a half-written file.
 fn write(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).map_err(|e| Error::io(path, e))
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("model");
+    let tmp = path.with_file_name(format!(".{name}.{}", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|e| Error::io(&tmp, e))?;
+    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
 }
 
 /// Outward unit normal of the union's surface at (or near) `p`.

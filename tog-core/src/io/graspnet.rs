@@ -808,7 +808,7 @@ impl GraspNetScene {
     /// `loadGrasp(sceneId, annId, format='6d', fric_coef_thresh)` computes them: for each
     /// object (annotation order) every label with `0 < μ ≤ fric_coef_thresh` (compared in
     /// float32, like numpy) and no collision, in `(point, view, angle, depth)` order;
-    /// score `1.1 − μ`, height 0.02, rotation `R_cam←obj · viewpoint_params_to_matrix(−view,
+    /// score `1.1 − μ` (float32), height 0.02, rotation `R_cam←obj · viewpoint_params_to_matrix(−view,
     /// angle)`, translation `T_cam←obj · point`, `object_id` = model id.
     ///
     /// `labels` must hold every object of the scene (see [`GraspNetDataset::grasp_labels`]),
@@ -867,7 +867,7 @@ impl GraspNetScene {
                 let t =
                     object.pose * Point3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
                 out.push(Grasp {
-                    score: 1.1 - f64::from(fric),
+                    score: f64::from(1.1f32 - fric),
                     width: f64::from(width),
                     height: GRASP_HEIGHT,
                     depth: f64::from(depth),
@@ -996,10 +996,12 @@ mod xml {
                 return Err("text outside the root element".into());
             }
             let skip = |end: &str| {
-                after
-                    .find(end)
-                    .map(|i| i + end.len())
-                    .ok_or_else(|| format!("unterminated `{}`", &after[..after.len().min(12)]))
+                after.find(end).map(|i| i + end.len()).ok_or_else(|| {
+                    format!(
+                        "unterminated `{}`",
+                        after.chars().take(12).collect::<String>()
+                    )
+                })
             };
             if after.starts_with("<?") {
                 rest = &after[skip("?>")?..];
@@ -1037,7 +1039,8 @@ mod xml {
                 if self_closing {
                     match stack.last_mut() {
                         Some((_, parent)) => parent.children.push(Element::default()),
-                        None => root = Some(Element::default()),
+                        None if root.is_none() => root = Some(Element::default()),
+                        None => return Err("more than one root element".into()),
                     }
                 } else {
                     stack.push((name, Element::default()));
