@@ -14,7 +14,7 @@
 //!   the neighbours.
 //! - Finding no grasp is an outcome, not an error: return an empty [`GraspSet`].
 //! - Be deterministic for the same inputs and configuration (seed any sampling).
-//! - Run the kit in [`crate::conformance`] (feature `conformance`) on your detector:
+//! - Run the kit in `tog_core::conformance` (feature `conformance`) on your detector:
 //!   `tog_core::detector_conformance!(my_detector, MyDetector::default());`
 //!
 //! # For callers
