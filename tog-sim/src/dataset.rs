@@ -18,8 +18,8 @@ use nalgebra::Matrix4;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use tog_core::io::graspnet::{
-    GraspLabels, ObjectInfo, ObjectPose, SceneMeta, SceneSplit, write_annotation,
-    write_collision_labels, write_npy_f64,
+    GraspLabels, GraspNetDataset, ObjectInfo, ObjectPose, SceneMeta, SceneSplit, choose_targets,
+    write_annotation, write_collision_labels, write_npy_f64,
 };
 use tog_core::{CameraIntrinsics, Error, Result};
 
@@ -394,6 +394,9 @@ impl DatasetWriter {
             .write(&cam_dir.join("meta").join(format!("{name}.mat")))?;
             report.write_s += t.elapsed().as_secs_f64();
         }
+        // evaluation targets, chosen from the label images as written
+        let written = GraspNetDataset::open(&self.root)?.scene(scene_id, &p.camera)?;
+        written.write_targets(&choose_targets(&written, seed)?)?;
         report.scene_bytes = dir_size(&dir) + dir_size(&coll_dir);
         tracing::info!(
             scene_id,

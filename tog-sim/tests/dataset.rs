@@ -75,6 +75,7 @@ fn written_scenes_read_back_and_are_byte_identical_for_a_seed() {
         "scenes/scene_0160/realsense/camK.npy",
         "scenes/scene_0160/realsense/camera_poses.npy",
         "scenes/scene_0160/realsense/cam0_wrt_table.npy",
+        "scenes/scene_0160/realsense/targets.json",
         "collision_label/scene_0160/collision_labels.npz",
     ] {
         assert!(fa.contains_key(Path::new(must)), "{must} missing");
@@ -97,6 +98,17 @@ fn written_scenes_read_back_and_are_byte_identical_for_a_seed() {
         assert_eq!(o.obj_id, id);
         assert_eq!(o.split, object_split(SceneSplit::TestNovel).as_str());
         assert!(tog_sim::model(id as u16).expect("library model").split == tog_sim::Split::Novel);
+    }
+    // one evaluation target per view, visible enough, and the same as choosing anew
+    let targets = scene
+        .targets()
+        .expect("targets.json")
+        .expect("ours has targets");
+    assert_eq!(targets.len(), 2, "a target in each view: {targets:?}");
+    for t in &targets {
+        let label = scene.label(t.ann).expect("label");
+        assert_eq!(label.count_of(t.obj_id as u16 + 1), t.visible_px);
+        assert!(t.visible_px as f64 >= tog_core::io::graspnet::MIN_VISIBLE_FRACTION * 160.0 * 90.0);
     }
     let mut labels = BTreeMap::new();
     for &id in &scene.object_ids {
@@ -278,6 +290,22 @@ fn broken_layouts_give_typed_errors_naming_the_file() {
                 .map(|_| ())
         },
         "0000.png",
+    );
+    expect_err(
+        &|r| {
+            std::fs::write(
+                r.join(cam).join("targets.json"),
+                "[{\"ann\": 7, \"obj_id\": 1, \"visible_px\": 3}]",
+            )
+            .expect("write")
+        },
+        &|r| {
+            GraspNetDataset::open(r)?
+                .scene(100, "realsense")?
+                .targets()
+                .map(|_| ())
+        },
+        "targets.json",
     );
     // not a dataset, unknown split, a view that does not exist
     let err = GraspNetDataset::open(good.path().join("scenes")).expect_err("no scenes/");

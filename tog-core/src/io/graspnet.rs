@@ -11,6 +11,7 @@
 //!   scenes/scene_%04d/<camera>/meta/%04d.mat    poses (3,4,n), intrinsic_matrix, factor_depth, cls_indexes
 //!   scenes/scene_%04d/<camera>/annotations/%04d.xml   T_cam←obj per object ("w x y z" quaternions)
 //!   scenes/scene_%04d/<camera>/{camK,camera_poses,cam0_wrt_table}.npy
+//!   scenes/scene_%04d/<camera>/targets.json     TOG's extension: one evaluation target per view
 //!   models/%03d/{nontextured.ply,textured.obj,textured.sdf}
 //!   grasp_label/%03d_labels.npz                 points (N,3), offsets (N,300,12,4,3), scores (N,300,12,4)
 //!   collision_label/scene_%04d/collision_labels.npz   arr_i: (N,300,12,4) bool per object
@@ -788,6 +789,36 @@ impl GraspNetScene {
         SceneMeta::read(&self.file("meta", ann, "mat")?)
     }
 
+    /// `<camera>/targets.json`: the evaluation target of each view (see
+    /// [`choose_targets`]), `None` when the scene has none (real GraspNet scenes: choose
+    /// them with [`choose_targets`]).
+    pub fn targets(&self) -> Result<Option<Vec<EvalTarget>>> {
+        let path = self.dir.join("targets.json");
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let targets: Vec<EvalTarget> = serde_json::from_str(&text)
+            .map_err(|e| Error::format(&path, format!("invalid targets.json: {e}")))?;
+        for t in &targets {
+            if t.ann >= self.num_views() || !self.object_ids.contains(&t.obj_id) {
+                return Err(Error::format(
+                    &path,
+                    format!("target {t:?} names a view or object the scene does not have"),
+                ));
+            }
+        }
+        Ok(Some(targets))
+    }
+
+    /// Writes `<camera>/targets.json`.
+    pub fn write_targets(&self, targets: &[EvalTarget]) -> Result<()> {
+        let path = self.dir.join("targets.json");
+        let text = serde_json::to_string_pretty(targets)
+            .map_err(|e| Error::invalid_argument("targets", e.to_string()))?;
+        std::fs::write(&path, text).map_err(|e| Error::io(&path, e))
+    }
+
     /// TOG's `objects.json`, `None` for scenes without one (real GraspNet scenes).
     pub fn objects_info(&self) -> Result<Option<Vec<ObjectInfo>>> {
         let path = self
@@ -879,6 +910,57 @@ impl GraspNetScene {
         }
         Ok(out)
     }
+}
+
+/// The object a detector is asked to grasp in one view (the paper's protocol: one target
+/// per image, its ground-truth mask as the guidance).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EvalTarget {
+    /// View (annotation id).
+    pub ann: usize,
+    /// Model id of the target.
+    pub obj_id: u32,
+    /// Pixels of the target in the view's label image.
+    pub visible_px: usize,
+}
+
+/// Objects with fewer visible pixels than this share of the image are too occluded to be
+/// targets (0.1 %: 922 px at 1280×720).
+pub const MIN_VISIBLE_FRACTION: f64 = 0.001;
+
+/// One target per view of `scene`, drawn with `seed` among the objects whose label-image
+/// area is at least [`MIN_VISIBLE_FRACTION`] of the image; views where no object is
+/// visible enough get none. The same seed, scene and labels give the same targets on
+/// every machine.
+pub fn choose_targets(scene: &GraspNetScene, seed: u64) -> Result<Vec<EvalTarget>> {
+    use rand::{Rng, SeedableRng};
+    let mut out = Vec::with_capacity(scene.num_views());
+    for ann in 0..scene.num_views() {
+        let label = scene.label(ann)?;
+        let min_px = (MIN_VISIBLE_FRACTION * label.as_slice().len() as f64).ceil() as usize;
+        let candidates: Vec<(u32, usize)> = scene
+            .object_ids
+            .iter()
+            .filter_map(|&id| {
+                let px = u16::try_from(id + 1).map_or(0, |l| label.count_of(l));
+                (px >= min_px.max(1)).then_some((id, px))
+            })
+            .collect();
+        if candidates.is_empty() {
+            continue;
+        }
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+            seed ^ u64::from(scene.scene_id).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                ^ (ann as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f),
+        );
+        let (obj_id, visible_px) = candidates[rng.random_range(0..candidates.len())];
+        out.push(EvalTarget {
+            ann,
+            obj_id,
+            visible_px,
+        });
+    }
+    Ok(out)
 }
 
 /// A rigid transform from a 4×4 matrix (rotation re-orthonormalised).
