@@ -127,6 +127,7 @@ fn main() -> Result<()> {
         .filter(|(k, _)| *k as u32 % args.shard.1 == args.shard.0)
         .map(|(_, id)| id)
         .collect();
+    let (width, height) = (params.intrinsics.width, params.intrinsics.height);
     let writer = DatasetWriter::new(&args.out, args.seed, params)
         .with_context(|| format!("cannot write into {}", args.out.display()))?;
     if !args.no_split_stubs {
@@ -195,10 +196,7 @@ fn main() -> Result<()> {
     );
     println!(
         "  render   {:7.1} s  {:.2} frames/s ({}x{}, with sensor noise)",
-        render_s,
-        frames_per_s,
-        writer_width(&args),
-        writer_height(&args)
+        render_s, frames_per_s, width, height
     );
     println!("  end to end {scenes_per_min:.2} scenes/min");
     println!(
@@ -227,12 +225,4 @@ fn main() -> Result<()> {
         );
     }
     Ok(())
-}
-
-fn writer_width(args: &Args) -> u32 {
-    if args.small { 640 } else { 1280 }
-}
-
-fn writer_height(args: &Args) -> u32 {
-    if args.small { 360 } else { 720 }
 }

@@ -70,7 +70,7 @@ fn grasps_npy_is_a_float64_n_by_17_array() {
     let header = String::from_utf8_lossy(&bytes[10..128]);
     assert!(header.contains("'descr': '<f8'"), "{header}");
     assert!(header.contains("'fortran_order': False"), "{header}");
-    // numpy writes "(N, 17)"; npyz writes the equally valid tuple "(N, 17, )"
+    // numpy writes "(N, 17)"
     assert!(
         header.contains(&format!("'shape': ({}, 17", grasps.len())),
         "{header}"

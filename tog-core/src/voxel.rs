@@ -4,7 +4,8 @@ use std::collections::HashMap;
 
 use nalgebra::Point3;
 
-fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
+/// Index of the voxel of edge `size` metres holding `p` (floor of each coordinate / size).
+pub fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
     (
         (p.x / size).floor() as i64,
         (p.y / size).floor() as i64,

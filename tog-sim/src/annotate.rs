@@ -31,6 +31,7 @@ use tog_core::io::graspnet::{
     GRASPS_PER_POINT, GraspLabels, NUM_ANGLES, NUM_DEPTHS, NUM_VIEWS, generate_views,
     viewpoint_params_to_matrix,
 };
+use tog_core::voxel::cell_of;
 use tog_core::{Error, Result};
 
 use crate::force_closure::{Contact, antipodal_min_friction, friction_score};
@@ -157,7 +158,7 @@ fn surface_samples(
     spacing: f64,
     seed: u64,
     density: f64,
-) -> Vec<([i64; 3], Point3<f64>, Vector3<f64>)> {
+) -> Vec<(Voxel, Point3<f64>, Vector3<f64>)> {
     let (vertices, faces) = shape.trimesh();
     let parry = shape.parry_shape();
     let id = parry3d_f64::math::Pose::identity();
@@ -205,10 +206,11 @@ fn surface_samples(
             (plus != minus).then_some((p, if plus { -n } else { n }))
         })
         .collect();
-    let mut best: BTreeMap<[i64; 3], (f64, Point3<f64>, Vector3<f64>)> = BTreeMap::new();
+    let mut best: BTreeMap<Voxel, (f64, Point3<f64>, Vector3<f64>)> = BTreeMap::new();
     for (p, outward) in kept.into_iter().flatten() {
-        let key = [0, 1, 2].map(|k| (p[k] / spacing).floor() as i64);
-        let centre = Point3::from(Vector3::from(key.map(|k| (k as f64 + 0.5) * spacing)));
+        let key = cell_of(&p, spacing);
+        let centre =
+            Point3::new(key.0 as f64 + 0.5, key.1 as f64 + 0.5, key.2 as f64 + 0.5) * spacing;
         let d = (p - centre).norm_squared();
         match best.get(&key) {
             Some((old, _, _)) if *old <= d => {}
@@ -219,6 +221,9 @@ fn surface_samples(
     }
     best.into_iter().map(|(k, (_, p, n))| (k, p, n)).collect()
 }
+
+/// A voxel index ([`cell_of`]).
+type Voxel = (i64, i64, i64);
 
 /// Voxel size of the edge map, metres.
 const EDGE_VOXEL: f64 = 0.001;
@@ -234,7 +239,7 @@ struct Annotator<'a> {
     reach: f64,
     /// Per 1 mm voxel of the surface: whether it lies near an edge (see
     /// [`Annotator::near_edge`]); contacts in voxels without a sample are tested directly.
-    edges: std::collections::HashMap<[i64; 3], bool>,
+    edges: std::collections::HashMap<Voxel, bool>,
     params: &'a AnnotationParams,
 }
 
@@ -297,7 +302,7 @@ impl<'a> Annotator<'a> {
         };
         if params.edge_margin > 0.0 {
             let samples = surface_samples(shape, EDGE_VOXEL, 0x6564_6765, 4.0);
-            let flags: Vec<([i64; 3], bool)> = samples
+            let flags: Vec<(Voxel, bool)> = samples
                 .par_iter()
                 .map(|(key, p, n)| {
                     let (a, b) = crate::force_closure::tangent_basis(n);
@@ -323,7 +328,7 @@ impl<'a> Annotator<'a> {
         a: &Vector3<f64>,
         b: &Vector3<f64>,
     ) -> bool {
-        let key = [0, 1, 2].map(|k| (point[k] / EDGE_VOXEL).floor() as i64);
+        let key = cell_of(point, EDGE_VOXEL);
         match self.edges.get(&key) {
             Some(&edge) => edge,
             None => self.near_edge(origin, dir, normal, a, b),

@@ -20,6 +20,7 @@ use tog_core::io::graspnet::{
     GRASPS_PER_POINT, GraspLabels, NUM_ANGLES, NUM_DEPTHS, NUM_VIEWS, generate_views,
     viewpoint_params_to_matrix,
 };
+use tog_core::voxel::SpatialHash;
 use tog_core::{Error, Result};
 
 use crate::annotate::{angle_of, surface_points};
@@ -181,10 +182,8 @@ pub fn collision_labels(
             l.validate()?;
             let inv = object.pose.inverse();
             // everything in this object's model frame
-            let local: Vec<([f64; 3], bool)> = cloud
-                .iter()
-                .map(|(p, j)| ((inv * p).coords.into(), *j == i))
-                .collect();
+            let own: Vec<bool> = cloud.iter().map(|(_, j)| *j == i).collect();
+            let local = SpatialHash::new(cloud.iter().map(|(p, _)| inv * p).collect(), 0.05);
             let up = inv.rotation * Vector3::z();
             let table_offset = object.pose.translation.vector.z;
             let per_point: Vec<Vec<bool>> = l
@@ -199,6 +198,7 @@ pub fn collision_labels(
                         &l.scores[base..base + GRASPS_PER_POINT],
                         &l.offsets[base..base + GRASPS_PER_POINT],
                         &local,
+                        &own,
                         &views,
                         &up,
                         up.dot(&p) + table_offset,
@@ -216,7 +216,8 @@ fn point_labels(
     p: &Vector3<f64>,
     scores: &[f32],
     offsets: &[[f32; 3]],
-    cloud: &[([f64; 3], bool)],
+    cloud: &SpatialHash,
+    own: &[bool],
     views: &[Vector3<f64>],
     up: &Vector3<f64>,
     origin_height: f64,
@@ -236,13 +237,10 @@ fn point_labels(
         let y = width / 2.0 + gripper.finger_width;
         (x * x + y * y + gripper.height * gripper.height / 4.0).sqrt() + 1e-6
     };
-    let near: Vec<(Vector3<f64>, bool)> = cloud
-        .iter()
-        .filter_map(|(q, own)| {
-            let d = Vector3::from(*q) - p;
-            (d.norm() <= reach).then_some((d, *own))
-        })
-        .collect();
+    let mut near: Vec<(Vector3<f64>, bool)> = Vec::new();
+    cloud.for_each_within(&Point3::from(*p), reach, |i, q| {
+        near.push((q - Point3::from(*p), own[i]));
+    });
     let mut local: Vec<([f64; 3], bool)> = Vec::with_capacity(near.len());
     for (v, view) in views.iter().enumerate() {
         for k in 0..NUM_ANGLES {

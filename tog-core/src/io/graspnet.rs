@@ -39,6 +39,7 @@ use crate::grasp::{Grasp, GraspSet};
 use crate::images::{DepthImage, LabelImage, RgbImage};
 use crate::io::frame_folder::open_image;
 use crate::io::mat::{MatArray, read_mat, write_mat};
+use crate::io::npy::{read_npy, write_npy};
 use crate::io::npz::{NpyArray, read_npz, write_npz_with_level};
 
 /// Approach views per grasp point (`generate_views(300)`).
@@ -972,33 +973,11 @@ pub fn isometry_of(m: &Matrix4<f64>) -> Isometry3<f64> {
     )
 }
 
+/// Shape and values (C order, widened to f64) of a numeric `.npy` array.
 fn read_npy_f64(path: &Path) -> Result<(Vec<usize>, Vec<f64>)> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let npy = npyz::NpyFile::new(&bytes[..])
-        .map_err(|e| Error::format(path, format!("not a .npy file: {e}")))?;
-    let shape: Vec<usize> = npy.shape().iter().map(|&d| d as usize).collect();
-    let fortran = matches!(npy.order(), npyz::Order::Fortran);
-    let values: Vec<f64> = match npy.try_data::<f64>() {
-        Ok(r) => r
-            .collect::<std::io::Result<_>>()
-            .map_err(|e| Error::format(path, format!("truncated or corrupt data: {e}")))?,
-        Err(npy) => npy
-            .try_data::<f32>()
-            .map_err(|_| Error::format(path, "expected a float64 or float32 array"))?
-            .map(|r| r.map(f64::from))
-            .collect::<std::io::Result<_>>()
-            .map_err(|e| Error::format(path, format!("truncated or corrupt data: {e}")))?,
-    };
-    if values.len() != shape.iter().product::<usize>() {
-        return Err(Error::format(path, "array data is shorter than its shape"));
-    }
-    if fortran && shape.len() > 1 {
-        return Err(Error::format(
-            path,
-            "Fortran-ordered arrays are not supported here; save it with np.ascontiguousarray",
-        ));
-    }
-    Ok((shape, values))
+    let array = read_npy(path)?;
+    let values = array.to_f64();
+    Ok((array.shape, values))
 }
 
 fn read_matrix(path: &Path, n: usize) -> Result<nalgebra::DMatrix<f64>> {
@@ -1025,21 +1004,7 @@ fn read_matrices(path: &Path) -> Result<Vec<Matrix4<f64>>> {
 
 /// Writes a row-major `.npy` float64 array (camK, camera poses).
 pub fn write_npy_f64(path: &Path, shape: &[usize], c_order: &[f64]) -> Result<()> {
-    let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
-    use npyz::WriterBuilder;
-    let mut buf = Vec::new();
-    {
-        let mut w = npyz::WriteOptions::<f64>::new()
-            .default_dtype()
-            .shape(&shape)
-            .writer(&mut buf)
-            .begin_nd()
-            .map_err(|e| Error::io(path, e))?;
-        w.extend(c_order.iter().copied())
-            .map_err(|e| Error::io(path, e))?;
-        w.finish().map_err(|e| Error::io(path, e))?;
-    }
-    std::fs::write(path, buf).map_err(|e| Error::io(path, e))
+    write_npy(path, &NpyArray::f64(shape.to_vec(), c_order.to_vec())?)
 }
 
 /// The smallest XML subset GraspNet's annotation files need: elements, text, the

@@ -685,6 +685,7 @@ pub fn write_mat(path: &Path, arrays: &[MatArray]) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::test_util::assert_format_error;
     use std::io::Write;
 
     fn fixture(name: &str) -> std::path::PathBuf {
@@ -973,39 +974,20 @@ mod tests {
     #[test]
     fn stored_types_narrower_than_the_class_small_elements_and_compression() {
         for e in [LE, BE] {
-            let w16 = |v: &[i16]| -> Vec<u8> {
+            // values as bytes in the file's byte order
+            fn bytes<T: Copy, const N: usize>(
+                v: &[T],
+                big: bool,
+                le: fn(T) -> [u8; N],
+                be: fn(T) -> [u8; N],
+            ) -> Vec<u8> {
                 v.iter()
-                    .flat_map(|x| {
-                        if e.big {
-                            x.to_be_bytes()
-                        } else {
-                            x.to_le_bytes()
-                        }
-                    })
+                    .flat_map(|&x| if big { be(x) } else { le(x) })
                     .collect()
-            };
-            let w32f = |v: &[f32]| -> Vec<u8> {
-                v.iter()
-                    .flat_map(|x| {
-                        if e.big {
-                            x.to_be_bytes()
-                        } else {
-                            x.to_le_bytes()
-                        }
-                    })
-                    .collect()
-            };
-            let w64 = |v: &[u64]| -> Vec<u8> {
-                v.iter()
-                    .flat_map(|x| {
-                        if e.big {
-                            x.to_be_bytes()
-                        } else {
-                            x.to_le_bytes()
-                        }
-                    })
-                    .collect()
-            };
+            }
+            let w16 = |v: &[i16]| bytes(v, e.big, i16::to_le_bytes, i16::to_be_bytes);
+            let w32f = |v: &[f32]| bytes(v, e.big, f32::to_le_bytes, f32::to_be_bytes);
+            let w64 = |v: &[u64]| bytes(v, e.big, u64::to_le_bytes, u64::to_be_bytes);
             let mut elements = Vec::new();
             // A double matrix of small integers stored as miUINT8, in a small element.
             elements.extend(matrix(
@@ -1082,17 +1064,6 @@ mod tests {
             assert_eq!(m["sgl"].data, [0.5, -4.0]);
             assert_eq!(m["big"].data, [(1u64 << 60) as f64]);
             assert_eq!(m["lgc"].data, [0.0, 1.0, 1.0]);
-        }
-    }
-
-    fn assert_format_error(result: Result<impl std::fmt::Debug>, file: &str, needle: &str) {
-        match result {
-            Err(e @ Error::Format { .. }) => {
-                let msg = e.to_string();
-                assert!(msg.contains(file), "{msg}");
-                assert!(msg.contains(needle), "{msg} lacks {needle:?}");
-            }
-            other => panic!("expected a format error, got {other:?}"),
         }
     }
 

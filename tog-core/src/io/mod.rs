@@ -1,4 +1,4 @@
-//! File formats: graspnet `.npy` grasp arrays, numpy `.npz` archives, MATLAB `.mat`
+//! File formats: `.npy` arrays and graspnet grasp arrays, numpy `.npz` archives, MATLAB `.mat`
 //! files, the GraspNet-1Billion layout, frame folders (PNG + JSON) and grasp overlays.
 
 pub mod frame_folder;
@@ -10,3 +10,25 @@ pub mod overlay;
 
 pub use frame_folder::{CameraJson, read_frame_folder, write_frame_folder};
 pub use overlay::{OverlayStyle, draw_grasps, write_png};
+
+/// Assertions shared by the format modules' tests.
+#[cfg(test)]
+pub(crate) mod test_util {
+    use crate::error::{Error, Result};
+
+    /// `result` is an [`Error::Format`] whose message names `file` and contains `needle`.
+    pub(crate) fn assert_format_error(
+        result: Result<impl std::fmt::Debug>,
+        file: &str,
+        needle: &str,
+    ) {
+        match result {
+            Err(e @ Error::Format { .. }) => {
+                let msg = e.to_string();
+                assert!(msg.contains(file), "{msg}");
+                assert!(msg.contains(needle), "{msg} lacks {needle:?}");
+            }
+            other => panic!("expected a format error, got {other:?}"),
+        }
+    }
+}

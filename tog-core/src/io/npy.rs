@@ -1,26 +1,31 @@
 //! graspnet `.npy` grasp arrays: `(N, 17)` float64, as graspnetAPI's
 //! `GraspGroup.save_npy` writes and `GraspGroup.from_npy` reads.
 
-use std::fs::File;
-use std::io::{BufReader, BufWriter};
 use std::path::Path;
-
-use npyz::WriterBuilder;
 
 use crate::error::{Error, Result};
 use crate::grasp::{GRASP_ROW_LEN, GraspSet};
+use crate::io::npz::{NpyArray, NpyData, encode_npy, parse_npy};
+
+/// Reads one `.npy` array (formats 1.0–3.0, any dtype `io::npz` knows, Fortran order
+/// returned in C order). Errors name the file and what was wrong with it.
+pub fn read_npy(path: &Path) -> Result<NpyArray> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_npy(&bytes).map_err(|reason| Error::format(path, reason))
+}
+
+/// Writes one `.npy` array exactly as `np.save` writes a C-contiguous array.
+pub fn write_npy(path: &Path, array: &NpyArray) -> Result<()> {
+    std::fs::write(path, encode_npy(array)).map_err(|e| Error::io(path, e))
+}
 
 /// Reads an `(N, 17)` array of float64 (float32 is accepted and widened; Fortran order is
 /// transposed). Errors name the file and what was wrong with it.
 pub fn read_grasps(path: &Path) -> Result<GraspSet> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
-    let npy = npyz::NpyFile::new(BufReader::new(file))
-        .map_err(|e| Error::format(path, format!("not a .npy file: {e}")))?;
-    let shape = npy.shape().to_vec();
-    let fortran = matches!(npy.order(), npyz::Order::Fortran);
-    let (n, cols) = match shape.as_slice() {
-        [n, c] => (*n as usize, *c as usize),
-        [0] => (0, GRASP_ROW_LEN),
+    let array = read_npy(path)?;
+    let n = match array.shape.as_slice() {
+        [n, GRASP_ROW_LEN] => *n,
+        [0] => 0,
         other => {
             return Err(Error::format(
                 path,
@@ -28,61 +33,27 @@ pub fn read_grasps(path: &Path) -> Result<GraspSet> {
             ));
         }
     };
-    if cols != GRASP_ROW_LEN {
-        return Err(Error::format(
-            path,
-            format!("grasp arrays have shape (N, 17), got ({n}, {cols})"),
-        ));
-    }
-    let dtype = format!("{:?}", npy.dtype());
-    let mut values: Vec<f64> = match npy.try_data::<f64>() {
-        Ok(reader) => reader
-            .collect::<std::io::Result<_>>()
-            .map_err(|e| Error::format(path, format!("truncated or corrupt data: {e}")))?,
-        Err(npy) => match npy.try_data::<f32>() {
-            Ok(reader) => reader
-                .map(|r| r.map(f64::from))
-                .collect::<std::io::Result<_>>()
-                .map_err(|e| Error::format(path, format!("truncated or corrupt data: {e}")))?,
-            Err(_) => {
-                return Err(Error::format(
-                    path,
-                    format!("grasp arrays hold float64 (or float32), got dtype {dtype}"),
-                ));
-            }
-        },
-    };
-    if values.len() != n * cols {
-        return Err(Error::format(
-            path,
-            format!("expected {} values, found {}", n * cols, values.len()),
-        ));
-    }
-    if fortran {
-        let mut c_order = vec![0.0; values.len()];
-        for r in 0..n {
-            for c in 0..cols {
-                c_order[r * cols + c] = values[c * n + r];
-            }
+    let descr = array.descr();
+    let values = match array.data {
+        NpyData::F64(v) => v,
+        NpyData::F32(v) => v.into_iter().map(f64::from).collect(),
+        _ => {
+            return Err(Error::format(
+                path,
+                format!("grasp arrays hold float64 (or float32), got dtype {descr}"),
+            ));
         }
-        values = c_order;
-    }
+    };
+    debug_assert_eq!(values.len(), n * GRASP_ROW_LEN);
     GraspSet::from_array(&values).map_err(|e| Error::format(path, e.to_string()))
 }
 
 /// Writes an `(N, 17)` little-endian float64 array in C order.
 pub fn write_grasps(path: &Path, grasps: &GraspSet) -> Result<()> {
-    let file = File::create(path).map_err(|e| Error::io(path, e))?;
-    let mut writer = npyz::WriteOptions::<f64>::new()
-        .default_dtype()
-        .shape(&[grasps.len() as u64, GRASP_ROW_LEN as u64])
-        .writer(BufWriter::new(file))
-        .begin_nd()
-        .map_err(|e| Error::io(path, e))?;
-    writer
-        .extend(grasps.to_array())
-        .map_err(|e| Error::io(path, e))?;
-    writer.finish().map_err(|e| Error::io(path, e))
+    write_npy(
+        path,
+        &NpyArray::f64(vec![grasps.len(), GRASP_ROW_LEN], grasps.to_array())?,
+    )
 }
 
 #[cfg(test)]
@@ -116,7 +87,11 @@ mod tests {
         assert!(err.to_string().contains("junk.npy"));
         // right header, wrong shape
         let wrong = dir.path().join("wrong.npy");
-        npyz::to_file_1d(&wrong, vec![1.0f64, 2.0, 3.0]).expect("write");
+        write_npy(
+            &wrong,
+            &NpyArray::f64(vec![3], vec![1.0, 2.0, 3.0]).expect("valid"),
+        )
+        .expect("write");
         let err = read_grasps(&wrong).expect_err("wrong shape");
         assert!(err.to_string().contains("(N, 17)"), "{err}");
         // truncated data

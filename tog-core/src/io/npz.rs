@@ -958,7 +958,7 @@ fn decode_data(dtype: Dtype, big: bool, d: &[u8]) -> NpyData {
 }
 
 /// Parses one `.npy` file held in memory.
-fn parse_npy(b: &[u8]) -> std::result::Result<NpyArray, String> {
+pub(crate) fn parse_npy(b: &[u8]) -> std::result::Result<NpyArray, String> {
     if b.len() < 10 || !b.starts_with(NPY_MAGIC) {
         return Err("not a .npy array (no \\x93NUMPY magic)".to_owned());
     }
@@ -1072,7 +1072,7 @@ fn parse_npy(b: &[u8]) -> std::result::Result<NpyArray, String> {
 
 /// Bytes of a `.npy` file (format 1.0, or 2.0 if the header needs it), exactly as
 /// `np.save` writes a C-contiguous array.
-fn encode_npy(array: &NpyArray) -> Vec<u8> {
+pub(crate) fn encode_npy(array: &NpyArray) -> Vec<u8> {
     // Keys sorted as numpy does, each entry followed by ", ".
     let mut header = format!(
         "{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}",
@@ -1326,6 +1326,7 @@ pub fn write_npz_with_level(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::io::test_util::assert_format_error;
 
     fn fixture(name: &str) -> std::path::PathBuf {
         Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -1549,17 +1550,6 @@ mod tests {
         let arrays = all_dtypes();
         write_all(&dir.join("tog_stored.npz"), &arrays, false);
         write_all(&dir.join("tog_compressed.npz"), &arrays, true);
-    }
-
-    fn assert_format_error(result: Result<impl std::fmt::Debug>, file: &str, needle: &str) {
-        match result {
-            Err(e @ Error::Format { .. }) => {
-                let msg = e.to_string();
-                assert!(msg.contains(file), "{msg}");
-                assert!(msg.contains(needle), "{msg} lacks {needle:?}");
-            }
-            other => panic!("expected a format error, got {other:?}"),
-        }
     }
 
     #[test]
