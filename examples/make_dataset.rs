@@ -21,10 +21,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use indicatif::{ProgressBar, ProgressStyle};
-use tog::core::io::graspnet::SceneSplit;
-use tog::sim::dataset::dir_size;
+use tog::core::io::graspnet::{GraspNetDataset, SceneSplit, choose_targets};
+use tog::sim::dataset::{dir_size, scene_seed};
 use tog::sim::{AnnotationParams, DatasetParams, DatasetWriter, SceneReport};
+
+mod common;
 
 #[derive(Parser, Debug)]
 #[command(about = "Write synthetic scenes in the GraspNet-1Billion layout")]
@@ -45,7 +46,7 @@ struct Args {
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// `i/n`: write only every n-th scene, starting at the i-th.
-    #[arg(long, value_parser = parse_shard, default_value = "0/1")]
+    #[arg(long, value_parser = common::parse_shard, default_value = "0/1")]
     shard: (u32, u32),
     /// Render at 640×360 instead of 1280×720.
     #[arg(long)]
@@ -60,45 +61,14 @@ struct Args {
     /// Print a JSON summary as the last line.
     #[arg(long)]
     json: bool,
-}
-
-fn parse_shard(s: &str) -> Result<(u32, u32), String> {
-    let (i, n) = s
-        .split_once('/')
-        .ok_or_else(|| format!("expected i/n (e.g. 0/4), got `{s}`"))?;
-    let (i, n): (u32, u32) = (
-        i.trim()
-            .parse()
-            .map_err(|e| format!("shard index `{i}`: {e}"))?,
-        n.trim()
-            .parse()
-            .map_err(|e| format!("shard count `{n}`: {e}"))?,
-    );
-    if n == 0 || i >= n {
-        return Err(format!("need 0 <= i < n, got {i}/{n}"));
-    }
-    Ok((i, n))
-}
-
-fn peak_rss_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let kb: f64 = status
-        .lines()
-        .find(|l| l.starts_with("VmHWM:"))?
-        .split_whitespace()
-        .nth(1)?
-        .parse()
-        .ok()?;
-    Some(kb / 1024.0)
+    /// Only rewrite `targets.json` of the scenes already written (same `--seed`), e.g.
+    /// after a change of the target rule; nothing else is touched.
+    #[arg(long)]
+    retarget: bool,
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    common::init_tracing();
     let args = Args::parse();
     let splits: Vec<SceneSplit> = args
         .splits
@@ -127,6 +97,21 @@ fn main() -> Result<()> {
         .filter(|(k, _)| *k as u32 % args.shard.1 == args.shard.0)
         .map(|(_, id)| id)
         .collect();
+    if args.retarget {
+        let dataset = GraspNetDataset::open(&args.out)?;
+        let present = dataset.scene_ids()?;
+        let mut n = 0;
+        for &id in scene_ids.iter().filter(|id| present.contains(id)) {
+            let scene = dataset.scene(id, &params.camera)?;
+            scene.write_targets(&choose_targets(&scene, scene_seed(args.seed, id))?)?;
+            n += 1;
+        }
+        println!(
+            "rewrote targets.json of {n} scenes in {}",
+            args.out.display()
+        );
+        return Ok(());
+    }
     let (width, height) = (params.intrinsics.width, params.intrinsics.height);
     let writer = DatasetWriter::new(&args.out, args.seed, params)
         .with_context(|| format!("cannot write into {}", args.out.display()))?;
@@ -136,14 +121,7 @@ fn main() -> Result<()> {
         }
     }
 
-    let bar = ProgressBar::new(scene_ids.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} scenes (eta {eta}) {msg}",
-        )?
-        .progress_chars("=> "),
-    );
-    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    let bar = common::progress(scene_ids.len() as u64, "scenes")?;
     let start = Instant::now();
     let mut reports: Vec<SceneReport> = Vec::with_capacity(scene_ids.len());
     for &id in &scene_ids {
@@ -204,7 +182,7 @@ fn main() -> Result<()> {
         mib(scene_bytes) / n,
         mib(model_bytes)
     );
-    if let Some(rss) = peak_rss_mib() {
+    if let Some(rss) = common::peak_rss_mib() {
         println!("  peak RSS {rss:.0} MiB");
     }
     if args.json {
@@ -220,7 +198,7 @@ fn main() -> Result<()> {
                 "scenes_per_min": scenes_per_min,
                 "mib_per_scene": mib(scene_bytes) / n,
                 "model_mib": mib(model_bytes),
-                "peak_rss_mib": peak_rss_mib(),
+                "peak_rss_mib": common::peak_rss_mib(),
             })
         );
     }

@@ -13,14 +13,38 @@ pub fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
     )
 }
 
-/// Replaces the points of every occupied voxel of edge `size` metres by their centroid
-/// (Open3D's `voxel_down_sample`). The output is ordered by voxel index, so it does not
-/// depend on the input order.
+/// Replaces the points of every occupied voxel of edge `size` metres by their centroid,
+/// on a grid aligned with the origin ([`cell_of`]). The output is ordered by voxel
+/// index, so it does not depend on the input order. For Open3D's exact grid see
+/// [`voxel_downsample_open3d`].
 pub fn voxel_downsample(points: &[Point3<f64>], size: f64) -> Vec<Point3<f64>> {
+    downsample_with(points, |p| cell_of(p, size))
+}
+
+/// Open3D's `PointCloud.voxel_down_sample` cell for cell: the grid starts half a voxel
+/// below the cloud's minimum bound (`floor((p − (min − size/2)) / size)`), each occupied
+/// voxel becomes the mean of its points. graspnetAPI's evaluation samples its models
+/// this way. The output is ordered by voxel index (Open3D's order is its hash map's).
+pub fn voxel_downsample_open3d(points: &[Point3<f64>], size: f64) -> Vec<Point3<f64>> {
+    let Some(first) = points.first() else {
+        return Vec::new();
+    };
+    let min = points.iter().fold(first.coords, |m, p| m.inf(&p.coords));
+    let origin = min - nalgebra::Vector3::repeat(size * 0.5);
+    downsample_with(points, |p| {
+        let r = (p.coords - origin) / size;
+        (r.x.floor() as i64, r.y.floor() as i64, r.z.floor() as i64)
+    })
+}
+
+fn downsample_with(
+    points: &[Point3<f64>],
+    cell: impl Fn(&Point3<f64>) -> (i64, i64, i64),
+) -> Vec<Point3<f64>> {
     let mut cells: HashMap<(i64, i64, i64), (nalgebra::Vector3<f64>, usize)> = HashMap::new();
     for p in points {
         let e = cells
-            .entry(cell_of(p, size))
+            .entry(cell(p))
             .or_insert((nalgebra::Vector3::zeros(), 0));
         e.0 += p.coords;
         e.1 += 1;

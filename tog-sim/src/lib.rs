@@ -8,6 +8,7 @@ pub mod collision_labels;
 pub mod dart;
 #[cfg(feature = "dart")]
 pub mod dataset;
+pub mod eval;
 pub mod force_closure;
 pub mod ground_truth;
 pub mod model_files;
@@ -27,6 +28,11 @@ pub use collision_labels::{EvalGripper, collision_labels};
 pub use dart::{DartInfo, dart_info, dart_or_skip};
 #[cfg(feature = "dart")]
 pub use dataset::{DatasetParams, DatasetWriter, SceneReport};
+pub use eval::baselines::{OracleDetector, RandomDetector, SceneMasked};
+pub use eval::{
+    ApAccumulator, ApSummary, EvalParams, EvalView, ModelCache, eval_target, eval_view,
+    precision_table,
+};
 pub use ground_truth::{
     GraspCheck, RestingReport, check_grasp, check_grasps, distance_to_object, resting_report,
 };

@@ -107,7 +107,14 @@ fn written_scenes_read_back_and_are_byte_identical_for_a_seed() {
     assert_eq!(targets.len(), 2, "a target in each view: {targets:?}");
     for t in &targets {
         let label = scene.label(t.ann).expect("label");
-        assert_eq!(label.count_of(t.obj_id as u16 + 1), t.visible_px);
+        // the label image stores model id + 1
+        let px = label
+            .as_slice()
+            .iter()
+            .filter(|&&l| u32::from(l) == t.obj_id + 1)
+            .count();
+        assert_eq!(px, t.visible_px);
+        assert_eq!(label.mask_of(t.obj_id as u16).count(), px);
         assert!(t.visible_px as f64 >= tog_core::io::graspnet::MIN_VISIBLE_FRACTION * 160.0 * 90.0);
     }
     let mut labels = BTreeMap::new();

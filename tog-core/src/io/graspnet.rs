@@ -56,7 +56,7 @@ const LABEL_DEFLATE_LEVEL: u32 = 1;
 pub const GRASP_HEIGHT: f64 = 0.02;
 
 /// GraspNet-1Billion's scene splits and their scene ids.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SceneSplit {
     /// Scenes 0–99 (seen objects).
@@ -943,7 +943,7 @@ pub fn choose_targets(scene: &GraspNetScene, seed: u64) -> Result<Vec<EvalTarget
             .object_ids
             .iter()
             .filter_map(|&id| {
-                let px = u16::try_from(id + 1).map_or(0, |l| label.count_of(l));
+                let px = u16::try_from(id).map_or(0, |id| label.count_of(id));
                 (px >= min_px.max(1)).then_some((id, px))
             })
             .collect();

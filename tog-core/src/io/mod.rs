@@ -1,9 +1,10 @@
 //! File formats: `.npy` arrays and graspnet grasp arrays, numpy `.npz` archives, MATLAB `.mat`
-//! files, the GraspNet-1Billion layout, frame folders (PNG + JSON) and grasp overlays.
+//! files, the GraspNet-1Billion layout and its model files (PLY vertices, dex-net SDF), frame folders (PNG + JSON) and grasp overlays.
 
 pub mod frame_folder;
 pub mod graspnet;
 pub mod mat;
+pub mod model;
 pub mod npy;
 pub mod npz;
 pub mod overlay;
