@@ -179,6 +179,7 @@ fn main() -> Result<()> {
         None => None,
     };
     let mut results: BTreeMap<SceneSplit, SplitResult> = BTreeMap::new();
+    let mut labels = BTreeMap::new();
 
     let bar = common::progress(work.len() as u64, "scenes")?;
     for &(split, scene_id) in &work {
@@ -187,14 +188,16 @@ fn main() -> Result<()> {
             Some(t) => t,
             None => choose_targets(&scene, args.target_seed)?,
         };
-        let (labels, collisions) = if args.detector == "oracle" {
-            let mut labels = BTreeMap::new();
+        let collisions = if args.detector == "oracle" {
+            // grasp labels of a model are read once and kept (~15 MB each in memory)
             for &id in &scene.object_ids {
-                labels.insert(id, dataset.grasp_labels(id)?);
+                if let std::collections::btree_map::Entry::Vacant(e) = labels.entry(id) {
+                    e.insert(dataset.grasp_labels(id)?);
+                }
             }
-            (labels, dataset.collision_labels(scene_id)?)
+            dataset.collision_labels(scene_id)?
         } else {
-            (BTreeMap::new(), Vec::new())
+            Vec::new()
         };
         for t in &targets {
             bar.set_message(format!("scene {scene_id:04} view {}", t.ann));

@@ -5,6 +5,9 @@
 #       the writer's expected.json;
 #  (ii) a dataset written by the Rust generator (make_dataset) is read by graspnetAPI and
 #       by the Rust dumper, scenes of all three test splits.
+#  (iii) on that dataset, grasp dumps of four detectors (bench_ap) are scored by graspnetAPI's
+#       eval_grasp (scripts/graspnet/eval_check.py) and by TOG's evaluator: scene-level APs
+#       within 0.5 points; oracle AP >= 80, random <= 5, oracle > antipodal > random.
 # Creates .venv-graspnet (TOG_GRASPNET_VENV overrides) when graspnetAPI does not import.
 # --replica-only skips cargo and the Rust side: it checks the replica with graspnetAPI and
 # the Python reference dumper only (scripts/graspnet/reference_dump.py).
@@ -55,7 +58,7 @@ if [ "$replica_only" = 1 ]; then
   exit 0
 fi
 
-cargo build --release --example make_dataset --example graspnet_dump
+cargo build --release --example make_dataset --example graspnet_dump --example bench_ap
 bin="${CARGO_TARGET_DIR:-target}/release/examples"
 dump="$bin/graspnet_dump"
 
@@ -70,3 +73,23 @@ echo "== (ii) graspnetAPI and the Rust reader on the Rust-written dataset" >&2
   --scenes 100,101 --anns 0,1,2,3
 "$py" scripts/graspnet/check.py --root "$T/ours" --dump "$dump" --split custom \
   --scenes 130,160 --anns 0
+
+echo "== (iii) the evaluator: graspnetAPI's eval_grasp and TOG's on the same grasp dumps" >&2
+# one scene per test split (100, 130, 160), 4 views each; scene-level APs must agree within
+# 0.5 points per split, and the target-oriented APs must order as the sanity checks demand
+for det in oracle random target-antipodal scene-antipodal; do
+  "$bin/bench_ap" --data "$T/ours" --detector "$det" --split all --max-scenes 1 \
+    --dump "$T/dump-$det" --per-image "$T/ap-$det.jsonl" --json | tee "$T/table-$det.txt"
+  grep '"split":"mean"' "$T/table-$det.txt" >> "$T/summary.jsonl"
+  "$py" scripts/graspnet/eval_check.py --root "$T/ours" --dump "$T/dump-$det" \
+    --per-image "$T/ap-$det.jsonl" --tol 0.5
+done
+"$py" - "$T/summary.jsonl" <<'EOF'
+import json, sys
+ap = {r["detector"]: r["ap"] for r in map(json.loads, open(sys.argv[1]))}
+print("target-oriented AP (mean of splits):", {k: round(v, 2) for k, v in ap.items()})
+assert ap["oracle"] >= 80, f"oracle AP {ap['oracle']:.2f} < 80"
+assert ap["random"] <= 5, f"random AP {ap['random']:.2f} > 5"
+for d in ("target-antipodal", "scene-antipodal"):
+    assert ap["oracle"] > ap[d] > ap["random"], f"order oracle > {d} > random fails: {ap}"
+EOF

@@ -5,7 +5,8 @@ graspnetAPI GraspGroup rows out, on CPU, from its own venv (scripts/setup-cgn.sh
 Usage
 -----
   .venv-cgn/bin/python scripts/cgn/run_cgn.py --serve
-      Loads the shipped checkpoint once, then reads one JSON object per line on stdin:
+      Loads the shipped checkpoint once, prints {"ready": true, "threads": n} on stdout,
+      then reads one JSON object per line on stdin:
         {"depth": "/p/depth.png", "k": [[fx,0,cx],[0,fy,cy],[0,0,1]],
          "depth_scale": 1000.0, "out": "/p/grasps.npy", "seed": 0}
       optional keys:
@@ -13,9 +14,17 @@ Usage
                         cam0_wrt_table @ camera_poses[ann]); only its rotation is used
         "frame": "auto" (default) | "camera" (feed camera-frame points, see Frames)
         "z_range": [0.2, 1.8]
+        "width_margin": 0.0 (metres added to the predicted contact width, see below)
+        "opening_width": null (metres; when set, every grasp opens to this width
+                        instead of contact width + width_margin, e.g. 0.08 = the Panda
+                        stroke, how the package's own inference() poses are used)
       and answers one JSON line per request on stdout (flushed):
-        {"ok": true, "n": N, "ms": total_ms, "ms_net": forward_ms, "up": [...]}
-        or {"ok": false, "error": "..."}.  Everything else goes to stderr.
+        {"ok": true, "n": N, "ms": total_ms, "ms_net": network_ms, "points": cloud_size,
+         "up": [table normal in camera coords], "plane_inliers": fraction (auto only)}
+        or {"ok": false, "error": "..."}.  Nothing else is written to stdout (stray prints
+        go to stderr). Threads: --threads N or TOG_CGN_THREADS (default 1), set before
+        numpy/torch load (OMP/OpenBLAS/MKL and torch intra-op; inter-op 1).
+      The same request and seed give bitwise-identical output (1 vs 2 threads: ~5e-5).
   .venv-cgn/bin/python scripts/cgn/run_cgn.py --depth D.png --camk camK.npy --out g.npy
       one image, same pipeline (for tests); --selftest checks the replacement ops.
 
@@ -33,10 +42,25 @@ stdout, and caps widths at 4 cm, see below) does, and predict() below repeats, e
     gripper_width=...) -> points (2048 contact points), 4x4 grasps, confidence logits,
     widths;  confidence = sigmoid(logit).  All 2048 grasps are written, sorted by
     confidence (no threshold, no NMS).
-Width cap: forward() clamps the raw width to [-gripper_width, gripper_width/2] before
-building the pose and returns relu() of it. train.py called forward() with the default
-gripper_width=0.16 (cap 0.08 m = the Panda stroke); inference() passes 0.08 (cap 0.04 m).
-We use the training-time 0.16 (--gripper-width to change).
+Width is SIGNED: forward() clamps the raw width head to [-gripper_width, gripper_width/2],
+builds the pose from that raw value (o = c - 0.1034 a + (w_raw/2) b, below) and returns
+relu() of it. The training loss makes the sign meaningful: the ADD-S pose loss compares
+the gripper's control points with the label AND its finger-swapped copy (rotation by 180
+deg about the approach), so the network may predict the baseline b pointing away from the
+other contact, and then only a negative w_raw puts the fingertip centre c + (w_raw/2) b
+between the contacts; the width MSE acts on relu(w) and so gives a negative w_raw no
+gradient at all. Checked: on the wheel's own labelled demo scenes the sign of w_raw
+agrees with the sign of b . b_label in 72-80% of the confident grasps matched to a label
+(chance: 50%), and |w_raw| is closer to the labelled contact distance than relu(w); on
+our scenes b points into the object at c (b . n_out < 0) for every grasp with w_raw > 0
+and out of it for w_raw < 0, and -b then points in. So relu(w) = 0 for ~35-60% of the
+grasps is a decoding artefact, not a prediction of zero width. We therefore take the
+raw width (load_model replaces the model's width_relu by the identity): the pose is the
+package's own, the contact width is |w_raw|, capped symmetrically at gripper_width/2
+(forward()'s lower clamp at -gripper_width lets saturated outputs reach 16 cm; a capped
+grasp is re-centred at c + (w/2) b with the capped signed w). train.py called forward()
+with the default gripper_width=0.16 (cap 0.08 m = the Panda stroke); inference() passes
+0.08 (cap 0.04 m). We use the training-time 0.16 (--gripper-width to change).
 
 Frames (read before comparing with other detectors)
 ---------------------------------------------------
@@ -75,7 +99,14 @@ Mapping:
   depth = 0.02, height = 0.02 (graspnetAPI's usual values), object_id = -1
   t = f - depth a = o + (0.1034 - 0.02) a, so t + depth*approach lands on CGN's fingertip
       centre f exactly
-  width = clip(w, 0, 0.1) with w = CGN's returned width (relu of the clamped raw width)
+  width = clip(|w| + width_margin, 0, 0.1) with w = CGN's signed raw width (see Width
+      above): |w| is the distance between the two predicted contacts, and a
+      parallel-jaw gripper opens wider than that before closing; "width_margin" (request
+      key, default 0) is that extra opening, metres. tog-sim sends 0.02 (1 cm a side, the
+      clearance of our own labels; graspnet-baseline scales GSNet's widths by 1.2 for
+      the same reason). With 0, fingers placed exactly on the contacts collide with the
+      evaluation's surface points. With "opening_width" set, width = clip(that, 0, 0.1)
+      for every grasp (the pose, i.e. the fingertip centre, is unchanged).
   score = sigmoid(confidence logit) in [0, 1].
 R is re-orthonormalised by SVD (it already is up to float32 rounding) and checked.
 
@@ -339,6 +370,8 @@ def load_model():
 
         model, _optim, config = cgn_pytorch.from_pretrained(device="cpu")
     model.eval()
+    # forward() returns relu(raw width); the raw width is signed (module docstring, Width)
+    model.width_relu = torch.nn.Identity()
     return model, config
 
 
@@ -397,7 +430,8 @@ def world_rotation(up):
 def predict(model, pts_net, seed, gripper_width):
     """The package's inference() preprocessing + forward, on an (N,3) cloud already in the
     network's frame. Returns contact points (M,3), 4x4 poses (M,4,4), scores (M,), widths
-    (M,) as float64, M = 2048, in that frame."""
+    (M,) as float64, M = 2048, in that frame. The widths are what the model's width_relu
+    returns: signed raw widths once load_model has replaced it by the identity."""
     random.seed(seed)
     torch.manual_seed(seed)
     pcd = torch.tensor(pts_net, dtype=torch.float32)
@@ -424,10 +458,10 @@ def predict(model, pts_net, seed, gripper_width):
             f64(widths.reshape(-1)))
 
 
-def to_graspnet_rows(G_cam, scores, widths):
-    """CGN 4x4 poses (camera frame) -> (N,17) graspnetAPI rows (see module docstring)."""
+def to_graspnet_rows(G_cam, scores, widths, width_margin=0.0, opening_width=None):
+    """CGN 4x4 poses (camera frame) -> (N,17) graspnetAPI rows (see module docstring);
+    widths: contact widths (a negative, signed raw width counts as its magnitude)."""
     n = G_cam.shape[0]
-    a = G_cam[:, :3, 2]
     R = G_cam[:, :3, :3] @ _P  # columns [a, b, a x b]
     U, _, Vt = np.linalg.svd(R)
     D = np.ones((n, 3))
@@ -435,10 +469,12 @@ def to_graspnet_rows(G_cam, scores, widths):
     R = U @ (D[:, :, None] * Vt)
     fingertip = G_cam[:, :3, 3] + GRIPPER_DEPTH_CGN * G_cam[:, :3, 2]
     t = fingertip - GN_DEPTH * R[:, :, 0]
-    del a
     rows = np.zeros((n, 17), dtype=np.float64)
     rows[:, 0] = scores
-    rows[:, 1] = np.clip(widths, 0.0, MAX_WIDTH)
+    if opening_width is None:
+        rows[:, 1] = np.clip(np.abs(widths) + width_margin, 0.0, MAX_WIDTH)
+    else:
+        rows[:, 1] = np.clip(float(opening_width), 0.0, MAX_WIDTH)
     rows[:, 2] = GN_HEIGHT
     rows[:, 3] = GN_DEPTH
     rows[:, 4:13] = R.reshape(n, 9)
@@ -474,13 +510,19 @@ def run_request(model, req, gripper_width):
     mean = pw.mean(0)
     t1 = time.perf_counter()
     _c, G, scores, widths = predict(model, pw - mean, seed, gripper_width)
+    # symmetric cap of the signed width; re-centre the (few) capped grasps
+    capped = np.clip(widths, -gripper_width / 2, gripper_width / 2)
+    G[:, :3, 3] += ((capped - widths) / 2)[:, None] * G[:, :3, 0]
+    widths = capped
     t2 = time.perf_counter()
     # back to the camera frame: p_c = R_wc^T (p_n + mean)
     G_cam = np.empty_like(G)
     G_cam[:] = np.eye(4)
     G_cam[:, :3, :3] = R_wc.T @ G[:, :3, :3]
     G_cam[:, :3, 3] = (G[:, :3, 3] + mean) @ R_wc
-    rows, _ = to_graspnet_rows(G_cam, scores, widths)
+    opening = req.get("opening_width")
+    rows, _ = to_graspnet_rows(G_cam, scores, widths, float(req.get("width_margin", 0.0)),
+                               None if opening is None else float(opening))
     out = req["out"]
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     np.save(out, rows)
@@ -518,7 +560,6 @@ def selftest():
     g = torch.Generator().manual_seed(0)
     x = torch.rand(300, 3, generator=g)
     x[7] = x[3]  # a duplicate, for ties
-    y = x[torch.randperm(300, generator=g)[:40]]
     bx = torch.cat([torch.zeros(180, dtype=torch.long), torch.ones(120, dtype=torch.long)])
     by = torch.cat([torch.zeros(25, dtype=torch.long), torch.ones(15, dtype=torch.long)])
     y = torch.cat([x[:180][:25], x[180:][:15]]) + 0.01
@@ -578,6 +619,10 @@ def main():
     ap.add_argument("--out")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--depth-scale", type=float, default=1000.0)
+    ap.add_argument("--width-margin", type=float, default=0.0,
+                    help='request key "width_margin" (tog-sim sends 0.02)')
+    ap.add_argument("--opening-width", type=float, default=None,
+                    help='request key "opening_width"')
     args = ap.parse_args()
 
     global torch
@@ -591,6 +636,9 @@ def main():
     model, _ = load_model()
     if args.serve:
         proto, sys.stdout = sys.stdout, sys.stderr  # stray prints must not reach the protocol
+        # greeting once the network is loaded (tog-sim's eval/cgn.rs waits for it)
+        proto.write(json.dumps({"ready": True, "threads": args.threads}) + "\n")
+        proto.flush()
         for line in sys.stdin:
             line = line.strip()
             if not line:
@@ -607,7 +655,8 @@ def main():
     if not (args.depth and args.camk and args.out):
         ap.error("--depth, --camk and --out are needed without --serve/--selftest")
     req = {"depth": args.depth, "k": np.load(args.camk).tolist(), "out": args.out,
-           "seed": args.seed, "depth_scale": args.depth_scale, "frame": args.frame}
+           "seed": args.seed, "depth_scale": args.depth_scale, "frame": args.frame,
+           "width_margin": args.width_margin, "opening_width": args.opening_width}
     if args.cam_to_world:
         req["cam_to_world"] = np.load(args.cam_to_world).tolist()
     info, rows, cloud = run_request(model, req, args.gripper_width)

@@ -24,6 +24,9 @@ struct Worker {
 
 /// The Contact-GraspNet worker (see the [module docs](self)).
 pub struct ContactGraspNet {
+    /// Added to the predicted contact width to give the jaw opening, metres (default
+    /// 0.02: the network predicts where the contacts are, a gripper opens wider).
+    pub width_margin: f64,
     worker: Mutex<Worker>,
     scratch: PathBuf,
 }
@@ -91,6 +94,7 @@ impl ContactGraspNet {
             return Err(backend(format!("unexpected greeting {hello}")));
         }
         Ok(Self {
+            width_margin: 0.02,
             worker: Mutex::new(worker),
             scratch,
         })
@@ -145,13 +149,23 @@ impl GraspDetector for ContactGraspNet {
             .save(&depth_path)
             .map_err(|e| Error::format(&depth_path, e.to_string()))?;
         let k = frame.intrinsics();
-        let request = serde_json::json!({
+        let mut request = serde_json::json!({
             "depth": depth_path,
             "k": [[k.fx, 0.0, k.cx], [0.0, k.fy, k.cy], [0.0, 0.0, 1.0]],
             "depth_scale": 1000.0,
             "out": out_path,
             "seed": 0,
+            "width_margin": self.width_margin,
         });
+        // the network was trained in a gravity-aligned frame: give it the extrinsics
+        // when known (otherwise the worker takes "up" from the dominant plane)
+        if let Some(t) = frame.camera_to_base() {
+            let m = t.to_homogeneous();
+            let rows: Vec<Vec<f64>> = (0..4)
+                .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+                .collect();
+            request["cam_to_world"] = serde_json::json!(rows);
+        }
         let mut worker = self
             .worker
             .lock()
