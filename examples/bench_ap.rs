@@ -189,7 +189,9 @@ fn main() -> Result<()> {
             None => choose_targets(&scene, args.target_seed)?,
         };
         let collisions = if args.detector == "oracle" {
-            // grasp labels of a model are read once and kept (~15 MB each in memory)
+            // grasp labels (~150 MB a model in memory) are kept while consecutive scenes
+            // share the model, so memory stays bounded by one scene's models
+            labels.retain(|id, _| scene.object_ids.contains(id));
             for &id in &scene.object_ids {
                 if let std::collections::btree_map::Entry::Vacant(e) = labels.entry(id) {
                     e.insert(dataset.grasp_labels(id)?);

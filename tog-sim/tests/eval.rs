@@ -59,7 +59,10 @@ fn oracle_scores_high_random_low_and_bad_input_is_typed() {
         let r = eval_target(&view, &good, t.obj_id, &eval).expect("eval");
         assert_eq!(r.grasps.len(), r.quality.len());
         assert!(r.grasps.len() <= eval.target_top_k);
-        oracle_acc.add(&precision_table(std::slice::from_ref(&r), eval.target_top_k));
+        oracle_acc.add(&precision_table(
+            std::slice::from_ref(&r),
+            eval.target_top_k,
+        ));
         // deterministic
         assert_eq!(eval_target(&view, &good, t.obj_id, &eval).expect("eval"), r);
 
