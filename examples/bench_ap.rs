@@ -16,7 +16,8 @@
 //! (graspnetAPI's dump layout; `scripts/graspnet/eval_check.py` scores them with
 //! graspnetAPI itself). `--per-image FILE` writes one JSON line per image; `--shard i/n`
 //! takes every n-th scene, so shards run as array jobs and their per-image lines
-//! concatenate. With `--json` the last lines are one JSON object per split:
+//! concatenate; `--overlays DIR` draws each image's evaluated target grasps (green:
+//! closure at μ ≤ 0.4, yellow: at a higher μ, red: failed). With `--json` the last lines are one JSON object per split:
 //! `{"detector","split","ap","ap_04","ap_08","scene_ap","images","ms_per_target"}`.
 
 use std::collections::BTreeMap;
@@ -27,6 +28,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 use tog::core::io::graspnet::{GraspNetDataset, SceneSplit, choose_targets};
+use tog::core::io::{OverlayStyle, draw_grasps_colored, write_png};
 use tog::core::{AntipodalConfig, AntipodalDetector, GraspDetector, GraspSet, Target};
 use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
 use tog::sim::{
@@ -62,6 +64,11 @@ struct Args {
     /// Write one JSON line per image to this file.
     #[arg(long)]
     per_image: Option<PathBuf>,
+    /// Draw each image's evaluated target grasps into this folder
+    /// (`scene_%04d_%04d.png`): green = force closure at μ ≤ 0.4, yellow = only at a
+    /// higher μ, red = collision, empty or no closure; the target mask outlined.
+    #[arg(long)]
+    overlays: Option<PathBuf>,
     /// Use at most this many scenes per split (the first ids present).
     #[arg(long)]
     max_scenes: Option<usize>,
@@ -244,10 +251,12 @@ fn main() -> Result<()> {
                 grasps.write_npy(&path)?;
             }
             let view = EvalView::new(&scene, t.ann, &mut cache, &params)?;
-            let target_table = precision_table(
-                &[eval_target(&view, &grasps, t.obj_id, &params)?],
-                params.target_top_k,
-            );
+            let target_result = eval_target(&view, &grasps, t.obj_id, &params)?;
+            let target_table =
+                precision_table(std::slice::from_ref(&target_result), params.target_top_k);
+            if let Some(dir) = &args.overlays {
+                write_overlay(dir, scene_id, t.ann, &frame, &target, &target_result)?;
+            }
             let scene_table =
                 precision_table(&eval_view(&view, &grasps, &params), params.scene_top_k);
             let r = results.entry(split).or_default();
@@ -365,6 +374,38 @@ fn main() -> Result<()> {
             );
         }
     }
+    Ok(())
+}
+
+/// The evaluated target grasps over the RGB image, coloured by outcome.
+fn write_overlay(
+    dir: &std::path::Path,
+    scene_id: u32,
+    ann: usize,
+    frame: &tog::core::RgbdFrame,
+    target: &Target,
+    result: &tog::sim::eval::ObjectResult,
+) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let colors: Vec<[u8; 3]> = result
+        .quality
+        .iter()
+        .map(|&q| match q {
+            q if q > 0.0 && q <= 0.4 => [0, 220, 0],
+            q if q > 0.0 => [255, 210, 0],
+            _ => [230, 0, 0],
+        })
+        .collect();
+    let grasps: GraspSet = result.grasps.clone().into();
+    let img = draw_grasps_colored(
+        frame.rgb(),
+        frame.intrinsics(),
+        &grasps,
+        &colors,
+        Some(&target.mask),
+        &OverlayStyle::default(),
+    );
+    write_png(&dir.join(format!("scene_{scene_id:04}_{ann:04}.png")), &img)?;
     Ok(())
 }
 

@@ -10,7 +10,7 @@ pub mod npz;
 pub mod overlay;
 
 pub use frame_folder::{CameraJson, read_frame_folder, write_frame_folder};
-pub use overlay::{OverlayStyle, draw_grasps, write_png};
+pub use overlay::{OverlayStyle, draw_grasps, draw_grasps_colored, write_png};
 
 /// Assertions shared by the format modules' tests.
 #[cfg(test)]

@@ -85,6 +85,29 @@ pub fn draw_grasps(
     out
 }
 
+/// The image with each grasp drawn in its own colour (`colors[i]` for `grasps[i]`, e.g.
+/// an evaluation outcome), the first grasp on top, and optionally a mask's outline.
+/// Grasps without a colour are not drawn.
+pub fn draw_grasps_colored(
+    image: &RgbImage,
+    intrinsics: &CameraIntrinsics,
+    grasps: &GraspSet,
+    colors: &[[u8; 3]],
+    mask: Option<&Mask>,
+    style: &OverlayStyle,
+) -> RgbImage {
+    let mut out = image.clone();
+    if let Some(mask) = mask {
+        for (u, v) in mask.boundary().pixels() {
+            out.put(i64::from(u), i64::from(v), style.mask_color);
+        }
+    }
+    for (g, c) in grasps.iter().zip(colors).rev() {
+        draw_gripper(&mut out, intrinsics, g, &style.gripper, *c, style.thickness);
+    }
+    out
+}
+
 fn draw_gripper(
     img: &mut RgbImage,
     k: &CameraIntrinsics,

@@ -351,6 +351,7 @@ pub struct ObjectResult {
 
 /// graspnetAPI's `eval_grasp` on one view: per object (annotation order) the grasps that
 /// enter the scene-level AP and their qualities.
+#[tracing::instrument(name = "eval_view", skip_all, fields(grasps = grasps.len()))]
 pub fn eval_view(view: &EvalView, grasps: &GraspSet, params: &EvalParams) -> Vec<ObjectResult> {
     let lists = view.per_object(grasps, params);
     let mut scores: Vec<f64> = lists.iter().flatten().map(|g| g.score).collect();
@@ -371,6 +372,7 @@ pub fn eval_view(view: &EvalView, grasps: &GraspSet, params: &EvalParams) -> Vec
 
 /// The target-oriented evaluation of one view: the best `target_top_k` grasps assigned to
 /// object `target` and their qualities.
+#[tracing::instrument(name = "eval_target", skip_all, fields(grasps = grasps.len(), target))]
 pub fn eval_target(
     view: &EvalView,
     grasps: &GraspSet,
