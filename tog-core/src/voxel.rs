@@ -154,6 +154,23 @@ mod tests {
     }
 
     #[test]
+    fn open3d_grid_starts_half_a_voxel_below_the_minimum() {
+        // min x = 0.001: cells start at -0.004, so 0.0059 and 0.0061 fall on either
+        // side of the boundary at 0.006 (on the origin-aligned grid both share [0, 0.01))
+        let pts = vec![
+            Point3::new(0.001, 0.0, 0.0),
+            Point3::new(0.0059, 0.0, 0.0),
+            Point3::new(0.0061, 0.0, 0.0),
+        ];
+        let d = voxel_downsample_open3d(&pts, 0.01);
+        assert_eq!(d.len(), 2);
+        assert!((d[0].x - 0.00345).abs() < 1e-12, "{d:?}");
+        assert!((d[1].x - 0.0061).abs() < 1e-12, "{d:?}");
+        assert_eq!(voxel_downsample(&pts, 0.01).len(), 1);
+        assert!(voxel_downsample_open3d(&[], 0.01).is_empty());
+    }
+
+    #[test]
     fn radius_queries_match_brute_force() {
         let pts: Vec<Point3<f64>> = (0..500)
             .map(|i| {
