@@ -55,34 +55,23 @@ pub fn draw_grasps(
     mask: Option<&Mask>,
     style: &OverlayStyle,
 ) -> RgbImage {
-    let mut out = image.clone();
-    if let Some(mask) = mask {
-        for (u, v) in mask.boundary().pixels() {
-            out.put(i64::from(u), i64::from(v), style.mask_color);
-        }
-    }
     let top = grasps.top_k(style.max_grasps);
     let (lo, hi) = top
         .iter()
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| {
             (lo.min(g.score), hi.max(g.score))
         });
-    for g in top.iter().rev() {
-        let t = if hi > lo {
-            (g.score - lo) / (hi - lo)
-        } else {
-            1.0
-        };
-        draw_gripper(
-            &mut out,
-            intrinsics,
-            g,
-            &style.gripper,
-            score_color(t),
-            style.thickness,
-        );
-    }
-    out
+    let colors: Vec<[u8; 3]> = top
+        .iter()
+        .map(|g| {
+            score_color(if hi > lo {
+                (g.score - lo) / (hi - lo)
+            } else {
+                1.0
+            })
+        })
+        .collect();
+    draw_grasps_colored(image, intrinsics, &top, &colors, mask, style)
 }
 
 /// The image with each grasp drawn in its own colour (`colors[i]` for `grasps[i]`, e.g.
