@@ -19,6 +19,7 @@ pub mod patch;
 pub mod plane;
 pub mod registry;
 pub mod target;
+pub mod tognet;
 pub mod voxel;
 
 pub use nalgebra;
