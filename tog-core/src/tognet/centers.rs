@@ -86,34 +86,36 @@ fn gaussian_kernel(sigma: f64) -> Vec<f64> {
     k.into_iter().map(|v| v / s).collect()
 }
 
+/// One pass of a 1-D kernel along rows (`step` 1) or columns (`step` = width) of a
+/// `w × h` map, edges clamped.
+fn convolve(src: &[f64], dst: &mut [f64], w: usize, h: usize, k: &[f64], along_x: bool) {
+    let r = (k.len() / 2) as i64;
+    let (len, step) = if along_x { (w, 1) } else { (h, w) };
+    for y in 0..h {
+        for x in 0..w {
+            let pos = if along_x { x } else { y } as i64;
+            let base = y * w + x - pos as usize * step;
+            dst[y * w + x] = k
+                .iter()
+                .enumerate()
+                .map(|(j, kv)| {
+                    let q = (pos + j as i64 - r).clamp(0, len as i64 - 1) as usize;
+                    kv * src[base + q * step]
+                })
+                .sum();
+        }
+    }
+}
+
 /// Separable Gaussian blur with edges clamped.
 fn blur(data: &mut [f64], w: usize, h: usize, sigma: f64) {
     if sigma <= 0.0 {
         return;
     }
     let k = gaussian_kernel(sigma);
-    let r = (k.len() / 2) as i64;
     let mut tmp = vec![0.0; data.len()];
-    for y in 0..h {
-        for x in 0..w {
-            let mut s = 0.0;
-            for (j, kv) in k.iter().enumerate() {
-                let xx = (x as i64 + j as i64 - r).clamp(0, w as i64 - 1) as usize;
-                s += kv * data[y * w + xx];
-            }
-            tmp[y * w + x] = s;
-        }
-    }
-    for y in 0..h {
-        for x in 0..w {
-            let mut s = 0.0;
-            for (j, kv) in k.iter().enumerate() {
-                let yy = (y as i64 + j as i64 - r).clamp(0, h as i64 - 1) as usize;
-                s += kv * tmp[yy * w + x];
-            }
-            data[y * w + x] = s;
-        }
-    }
+    convolve(data, &mut tmp, w, h, &k, true);
+    convolve(&tmp, data, w, h, &k, false);
 }
 
 /// The graspable-area heatmap of `labels` (camera frame) in `frame`'s image: a Gaussian
