@@ -171,6 +171,17 @@ torch = None  # imported in main() after the thread count is known
 # ---------------------------------------------------------------------------------------
 # Pure-torch replacements for torch_cluster.fps / radius / knn
 # ---------------------------------------------------------------------------------------
+def _paired_batches(x, y, batch_x, batch_y):
+    """Flattened x, y and their batch pointers (radius / knn take two batched sets)."""
+    x = x.view(x.size(0), -1)
+    y = y.view(y.size(0), -1)
+    px = _ptr_from_batch(batch_x, x.size(0))
+    py = _ptr_from_batch(batch_y, y.size(0))
+    if len(px) != len(py):
+        raise ValueError("batch_x and batch_y hold different numbers of examples")
+    return x, y, px, py
+
+
 def _ptr_from_batch(batch, n):
     if batch is None:
         return [0, n]
@@ -269,12 +280,7 @@ class PureTorchCluster:
     @staticmethod
     def radius(x, y, r, batch_x=None, batch_y=None, max_num_neighbors=32, num_workers=1,
                batch_size=None):
-        x = x.view(x.size(0), -1)
-        y = y.view(y.size(0), -1)
-        px = _ptr_from_batch(batch_x, x.size(0))
-        py = _ptr_from_batch(batch_y, y.size(0))
-        if len(px) != len(py):
-            raise ValueError("batch_x and batch_y hold different numbers of examples")
+        x, y, px, py = _paired_batches(x, y, batch_x, batch_y)
         r2 = torch.tensor(r * r, dtype=x.dtype)
         rows, cols = [], []
         single = len(px) == 2 and x.size(0) * y.size(0) <= (1 << 26)
@@ -306,12 +312,7 @@ class PureTorchCluster:
             batch_size=None):
         if cosine:
             raise NotImplementedError("cosine knn is not used by cgn_pytorch")
-        x = x.view(x.size(0), -1)
-        y = y.view(y.size(0), -1)
-        px = _ptr_from_batch(batch_x, x.size(0))
-        py = _ptr_from_batch(batch_y, y.size(0))
-        if len(px) != len(py):
-            raise ValueError("batch_x and batch_y hold different numbers of examples")
+        x, y, px, py = _paired_batches(x, y, batch_x, batch_y)
         rows, cols = [], []
         for b in range(len(px) - 1):
             xs, xe, ys, ye = px[b], px[b + 1], py[b], py[b + 1]
