@@ -29,6 +29,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use tog::core::io::graspnet::{GraspNetDataset, SceneSplit, choose_targets};
 use tog::core::io::{OverlayStyle, draw_grasps_colored, write_png};
+use tog::core::tognet::{TogNet, TogNetDetector, TogNetDetectorConfig};
 use tog::core::{AntipodalConfig, AntipodalDetector, GraspDetector, GraspSet, Target};
 use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
 use tog::sim::{
@@ -38,12 +39,13 @@ use tog::sim::{
 mod common;
 
 const CAMERA: &str = "realsense";
-const DETECTORS: [&str; 5] = [
+const DETECTORS: [&str; 6] = [
     "oracle",
     "random",
     "target-antipodal",
     "scene-antipodal",
     "contact-graspnet",
+    "tognet",
 ];
 
 #[derive(Parser, Debug)]
@@ -52,9 +54,12 @@ struct Args {
     /// Dataset root (GraspNet-1Billion layout).
     #[arg(long)]
     data: PathBuf,
-    /// oracle, random, target-antipodal, scene-antipodal or contact-graspnet.
+    /// oracle, random, target-antipodal, scene-antipodal, contact-graspnet or tognet.
     #[arg(long)]
     detector: String,
+    /// TOGNet weights (safetensors); without it, the weights shipped with tog-core.
+    #[arg(long)]
+    weights: Option<PathBuf>,
     /// seen, similar, novel or all.
     #[arg(long, default_value = "all")]
     split: String,
@@ -119,6 +124,7 @@ struct Detectors {
     target_antipodal: AntipodalDetector,
     scene_antipodal: SceneMasked<AntipodalDetector>,
     contact_graspnet: Option<SceneMasked<tog::sim::eval::cgn::ContactGraspNet>>,
+    tognet: Option<TogNetDetector>,
 }
 
 fn main() -> Result<()> {
@@ -173,6 +179,15 @@ fn main() -> Result<()> {
             Some(SceneMasked::new(
                 tog::sim::eval::cgn::ContactGraspNet::start()?,
             ))
+        } else {
+            None
+        },
+        tognet: if args.detector == "tognet" {
+            let net = match &args.weights {
+                Some(p) => TogNet::load(p)?,
+                None => TogNet::pretrained()?,
+            };
+            Some(TogNetDetector::new(net, TogNetDetectorConfig::default())?)
         } else {
             None
         },
@@ -238,6 +253,11 @@ fn main() -> Result<()> {
                     .contact_graspnet
                     .as_ref()
                     .context("contact-graspnet did not start")?
+                    .detect(&frame, &target)?,
+                "tognet" => detectors
+                    .tognet
+                    .as_ref()
+                    .context("tognet was not loaded")?
                     .detect(&frame, &target)?,
                 other => bail!("unknown detector {other}"),
             };

@@ -2,10 +2,15 @@
 //! runs the same checks on their own implementation with the same two macros.
 
 use tog::core::AntipodalDetector;
+use tog::core::tognet::TogNetDetector;
 use tog::guidance::{GuidanceModule, MaskGuidance};
 use tog::plugins::ClickGuidance;
 
 tog_core::detector_conformance!(antipodal, AntipodalDetector::default());
+tog_core::detector_conformance!(
+    tognet,
+    TogNetDetector::pretrained().expect("the embedded TOGNet weights load")
+);
 
 tog_guidance::guidance_conformance!(click, ClickGuidance::default());
 tog_guidance::guidance_conformance!(mask, MaskGuidance::default());

@@ -163,6 +163,27 @@ pub enum Error {
         reason: String,
     },
 
+    /// A network checkpoint does not fit the network: a tensor is missing, has the wrong
+    /// shape or type, or is not one of the network's.
+    #[error("TOGNet checkpoint {origin}: tensor `{tensor}` {reason}")]
+    CheckpointTensor {
+        /// Where the checkpoint came from (a path, or "the embedded weights").
+        origin: String,
+        /// The tensor's name, PyTorch style (`layer1.0.conv1.weight`).
+        tensor: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+
+    /// A network checkpoint cannot be read at all (not safetensors, truncated, no config).
+    #[error("TOGNet checkpoint {origin}: {reason}")]
+    Checkpoint {
+        /// Where the checkpoint came from.
+        origin: String,
+        /// What is wrong.
+        reason: String,
+    },
+
     /// A model or external backend failed.
     #[error("backend `{name}` failed: {source}")]
     Backend {

@@ -18,10 +18,14 @@ pub mod nms;
 pub mod patch;
 pub mod plane;
 pub mod registry;
+pub mod sampling;
 pub mod target;
 pub mod tognet;
 pub mod voxel;
 
+/// The deep-learning framework TOGNet runs on (for training loops and custom devices).
+#[cfg(feature = "tognet")]
+pub use burn;
 pub use nalgebra;
 
 pub use antipodal::{AntipodalConfig, AntipodalDetector};

@@ -13,7 +13,7 @@ use nalgebra::Matrix3;
 use crate::grasp::Grasp;
 
 /// Thresholds of grasp NMS.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NmsParams {
     /// Translation threshold, metres.
     pub translation: f64,

@@ -27,7 +27,7 @@ pub struct FixtureObject {
 
 /// The fixture scene: a frame, its ground truth and a ready target.
 pub struct FixtureScene {
-    /// The rendered frame (320 × 240).
+    /// The rendered frame (320 × 240 unless made by [`fixture_scene_with`]).
     pub frame: RgbdFrame,
     /// Instance labels (`id + 1`, 0 = table or background).
     pub labels: LabelImage,
@@ -49,11 +49,18 @@ impl FixtureScene {
     }
 }
 
-/// Builds the fixture scene (deterministic).
+/// Builds the fixture scene (deterministic), 320 × 240.
 pub fn fixture_scene() -> FixtureScene {
-    let k = CameraIntrinsics::d435_640x480()
-        .scaled(320, 240)
-        .expect("valid scaling");
+    fixture_scene_with(
+        CameraIntrinsics::d435_640x480()
+            .scaled(320, 240)
+            .expect("valid scaling"),
+    )
+}
+
+/// The fixture scene seen through another camera (same pose), e.g.
+/// [`CameraIntrinsics::graspnet_realsense`] for a full-size 1280 × 720 frame in benchmarks.
+pub fn fixture_scene_with(k: CameraIntrinsics) -> FixtureScene {
     let tilt = 30f64.to_radians();
     let eye = Point3::new(0.0, -0.6 * tilt.sin(), 0.6 * tilt.cos());
     let cam_in_table = look_at(&eye, &Point3::new(0.0, 0.0, 0.0));

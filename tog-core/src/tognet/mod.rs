@@ -1,9 +1,35 @@
-//! TOGNet, the region-focal grasp network (work in progress: so far the grasp
-//! representation its heads predict, [`representation`], and the region centres of its
-//! dataset, [`centers`]).
+//! TOGNet, the paper's region-focal grasp network.
+//!
+//! Always available (no deep-learning dependency):
+//! - [`representation`]: the grasp representation `(Δt, θ, β, γ, w)` its heads predict;
+//! - [`centers`]: the region centres of its dataset (graspable-area heatmap, grid sampling);
+//! - [`dataset`]: region patches, their labels, the heads' targets and the on-disk shards.
+//!
+//! With the `tognet` feature (on by default), on burn's pure-Rust CPU backend (`cuda`
+//! feature: NVIDIA GPUs):
+//! - [`net`]: the network; [`weights`]: checkpoints and batched inference;
+//! - [`train`]: anchors, batches and the loss for a training loop;
+//! - [`detect`]: [`TogNetDetector`], TOGNet as a [`crate::GraspDetector`].
 
 pub mod centers;
+pub mod dataset;
 pub mod representation;
+
+#[cfg(feature = "tognet")]
+pub mod detect;
+#[cfg(feature = "tognet")]
+pub mod net;
+#[cfg(feature = "tognet")]
+pub mod train;
+#[cfg(feature = "tognet")]
+pub mod weights;
 
 pub use centers::{CenterParams, Heatmap, graspable_heatmap, sample_centers};
 pub use representation::{LocalGrasp, OrientationAnchors, decode, encode};
+
+#[cfg(feature = "tognet")]
+pub use detect::{TogNetDetector, TogNetDetectorConfig, decode_regions};
+#[cfg(feature = "tognet")]
+pub use net::{StemKind, TogNetConfig, TogNetModel, TogNetOutput};
+#[cfg(feature = "tognet")]
+pub use weights::{RegionPredictions, TogNet};

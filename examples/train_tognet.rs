@@ -1,0 +1,401 @@
+//! Trains TOGNet on region shards written by `make_tognet_data`.
+//!
+//! ```sh
+//! cargo run --release --example train_tognet -- \
+//!     --data regions/ --out tognet.safetensors --minutes 30 \
+//!     --val-data /path/to/graspnet --val-scenes 28,29
+//! ```
+//!
+//! - AdamW with a cosine learning-rate schedule over the budget (`--minutes`, or
+//!   `--epochs` when no time budget is given), seeded;
+//! - the (γ, β) anchors are refined from the training labels first and stored with the
+//!   weights;
+//! - every epoch: a resumable checkpoint in `<out>.ckpt/` (`--resume` continues from it),
+//!   the weights exported to `<out>`, the target-oriented AP on the held-out scenes, and
+//!   the loss curves as `<out>.loss.csv` and `<out>.loss.png`.
+
+use std::collections::BTreeSet;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tog::core::burn::module::Module;
+use tog::core::burn::optim::{AdamWConfig, GradientsParams};
+use tog::core::burn::prelude::Device;
+use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
+use tog::core::tognet::dataset::{HeadTargets, RegionShard};
+use tog::core::tognet::train::{LOSS_TERMS, LossWeights, losses, make_batch, refine_anchors};
+use tog::core::tognet::{
+    StemKind, TogNet, TogNetConfig, TogNetDetector, TogNetDetectorConfig, TogNetModel,
+};
+use tog::core::{GraspDetector, Target};
+use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
+use tog::sim::{eval_target, precision_table};
+
+mod common;
+
+#[derive(Parser, Debug)]
+#[command(about = "Train TOGNet on region-focal shards")]
+struct Args {
+    /// Folder of `region_%04d.npz` shards.
+    #[arg(long)]
+    data: PathBuf,
+    /// Where the trained weights go (safetensors).
+    #[arg(long)]
+    out: PathBuf,
+    /// Time budget, minutes (the cosine schedule spans it).
+    #[arg(long)]
+    minutes: Option<f64>,
+    /// At most this many epochs (the schedule spans them when no time budget is given).
+    #[arg(long, default_value_t = 1000)]
+    epochs: usize,
+    /// Batch size.
+    #[arg(long, default_value_t = 64)]
+    batch: usize,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 2e-3)]
+    lr: f64,
+    /// AdamW weight decay.
+    #[arg(long, default_value_t = 1e-4)]
+    weight_decay: f32,
+    /// Seed of the initialisation and the batch order.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Body width `w`.
+    #[arg(long, default_value_t = TogNetConfig::default().width)]
+    width: usize,
+    /// Stem layout: fast or rngnet.
+    #[arg(long, default_value = "fast")]
+    stem: String,
+    /// Ablation: no RGB modality.
+    #[arg(long)]
+    no_rgb: bool,
+    /// Ablation: no XY modality.
+    #[arg(long)]
+    no_xy: bool,
+    /// Scenes held out of training (comma-separated ids); their shards are skipped.
+    #[arg(long, value_delimiter = ',')]
+    val_scenes: Vec<u32>,
+    /// Dataset root of the held-out scenes, for the validation AP every epoch.
+    #[arg(long)]
+    val_data: Option<PathBuf>,
+    /// Validation views per held-out scene at most.
+    #[arg(long, default_value_t = 4)]
+    val_views: usize,
+    /// Continue from `<out>.ckpt/`.
+    #[arg(long)]
+    resume: bool,
+    /// Print a JSON summary as the last line.
+    #[arg(long)]
+    json: bool,
+}
+
+/// What `<out>.ckpt/state.json` holds besides the model and optimiser.
+#[derive(Serialize, Deserialize)]
+struct State {
+    config: TogNetConfig,
+    step: usize,
+    epoch: usize,
+    elapsed_s: f64,
+    samples: usize,
+    seed: u64,
+}
+
+fn scene_of(path: &Path) -> Option<u32> {
+    path.file_stem()?
+        .to_str()?
+        .strip_prefix("region_")?
+        .parse()
+        .ok()
+}
+
+fn load_shards(dir: &Path, held_out: &BTreeSet<u32>) -> Result<RegionShard> {
+    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("cannot list {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| scene_of(p).is_some_and(|s| !held_out.contains(&s)))
+        .filter(|p| p.extension().is_some_and(|e| e == "npz"))
+        .collect();
+    paths.sort();
+    if paths.is_empty() {
+        bail!(
+            "{} holds no region_%04d.npz shards outside the held-out scenes; write them with make_tognet_data",
+            dir.display()
+        );
+    }
+    let bar = common::progress(paths.len() as u64, "shards")?;
+    let mut all: Option<RegionShard> = None;
+    for p in &paths {
+        let s = RegionShard::read(p)?;
+        match all.as_mut() {
+            Some(a) => a.append(s)?,
+            None => all = Some(s),
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    all.context("no shard")
+}
+
+/// Target-oriented AP (%) of `net` on the held-out scenes' targets.
+fn validate(net: &TogNet, root: &Path, scenes: &[u32], views: usize) -> Result<f64> {
+    let dataset = GraspNetDataset::open(root)?;
+    let params = EvalParams::default();
+    let mut cache = ModelCache::new(&dataset, &params);
+    let detector = TogNetDetector::new(net.clone(), TogNetDetectorConfig::default())?;
+    let mut acc = ApAccumulator::default();
+    for &id in scenes {
+        let scene = dataset.scene(id, "realsense")?;
+        let targets = match scene.targets()? {
+            Some(t) => t,
+            None => choose_targets(&scene, 0)?,
+        };
+        for t in targets.iter().take(views) {
+            let frame = scene.frame(t.ann)?;
+            let mask = scene.label(t.ann)?.mask_of(u16::try_from(t.obj_id)?);
+            let target = Target::new(mask, Vec::new());
+            let grasps = detector.detect(&frame, &target)?;
+            let view = EvalView::new(&scene, t.ann, &mut cache, &params)?;
+            let r = eval_target(&view, &grasps, t.obj_id, &params)?;
+            acc.add(&precision_table(
+                std::slice::from_ref(&r),
+                params.target_top_k,
+            ));
+        }
+    }
+    Ok(acc.summary().ap)
+}
+
+fn main() -> Result<()> {
+    common::init_tracing();
+    let args = Args::parse();
+    let ckpt = args.out.with_extension("ckpt");
+    let csv_path = args.out.with_extension("loss.csv");
+    let png_path = args.out.with_extension("loss.png");
+    let held_out: BTreeSet<u32> = args.val_scenes.iter().copied().collect();
+
+    let shard = load_shards(&args.data, &held_out)?;
+    let n = shard.len();
+    if n < args.batch {
+        bail!("only {n} training patches for a batch of {}", args.batch);
+    }
+    let state: Option<State> = if args.resume {
+        let text = std::fs::read_to_string(ckpt.join("state.json"))
+            .with_context(|| format!("--resume: no checkpoint in {}", ckpt.display()))?;
+        Some(serde_json::from_str(&text)?)
+    } else {
+        None
+    };
+    let config = match &state {
+        Some(s) => s.config.clone(),
+        None => {
+            let t = Instant::now();
+            let anchors = refine_anchors(shard.labels.iter().flatten(), 10);
+            tracing::info!(?anchors, s = t.elapsed().as_secs_f64(), "anchors refined");
+            TogNetConfig {
+                width: args.width,
+                stem: match args.stem.as_str() {
+                    "fast" => StemKind::Fast,
+                    "rngnet" => StemKind::Rngnet,
+                    other => bail!("--stem must be fast or rngnet, got `{other}`"),
+                },
+                use_rgb: !args.no_rgb,
+                use_xy: !args.no_xy,
+                anchors,
+                patch: shard.params.patch,
+                ..TogNetConfig::default()
+            }
+        }
+    };
+    let targets: Vec<HeadTargets> = shard
+        .labels
+        .iter()
+        .map(|l| HeadTargets::encode(l, &config.anchors))
+        .collect();
+    let labelled = targets
+        .iter()
+        .filter(|t| t.theta_mask.iter().any(|&m| m > 0.0))
+        .count();
+    eprintln!(
+        "{n} training patches ({labelled} with labels) from {}; {:.3} GMAC/patch",
+        args.data.display(),
+        config.macs_per_patch() as f64 / 1e9
+    );
+
+    let device = Device::flex().autodiff();
+    device.seed(args.seed);
+    let mut model = TogNetModel::new(&config, &device)?;
+    let mut optim = AdamWConfig::new()
+        .with_weight_decay(args.weight_decay)
+        .with_epsilon(1e-8)
+        .init();
+    let (mut step, mut epoch0, mut elapsed0, mut samples) = (0, 0, 0.0, 0);
+    if let Some(s) = &state {
+        model = model
+            .try_load_file(ckpt.join("model"))
+            .map_err(|e| anyhow::anyhow!("cannot load {}/model.bpk: {e:?}", ckpt.display()))?;
+        optim = optim
+            .load(ckpt.join("optim"))
+            .map_err(|e| anyhow::anyhow!("cannot load {}/optim: {e:?}", ckpt.display()))?;
+        (step, epoch0, elapsed0, samples) = (s.step, s.epoch, s.elapsed_s, s.samples);
+        eprintln!("resumed at epoch {epoch0}, step {step}");
+    }
+    eprintln!("{} parameters", model.num_params());
+    let steps_per_epoch = n / args.batch;
+    let total_steps = args.epochs * steps_per_epoch;
+    let budget_s = args.minutes.map(|m| m * 60.0);
+    let weights = LossWeights::default();
+
+    let mut csv = std::fs::OpenOptions::new()
+        .create(true)
+        .append(args.resume)
+        .write(true)
+        .truncate(!args.resume)
+        .open(&csv_path)
+        .with_context(|| format!("cannot open {}", csv_path.display()))?;
+    if !args.resume {
+        writeln!(
+            csv,
+            "step,epoch,lr,samples_per_s,total,{},val_ap",
+            LOSS_TERMS.join(",")
+        )?;
+    }
+    let start = Instant::now();
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let mut order: Vec<usize> = (0..n).collect();
+    let mut done = false;
+    let mut last_val = f64::NAN;
+    let mut epoch_rates = Vec::new();
+    for epoch in epoch0..args.epochs {
+        // the same permutation sequence whether or not the run was resumed
+        let mut erng =
+            ChaCha8Rng::seed_from_u64(args.seed ^ (epoch as u64).wrapping_mul(0x9e37_79b9));
+        order.shuffle(&mut erng);
+        let _ = &mut rng;
+        let bar = common::progress(steps_per_epoch as u64, "batches")?;
+        let epoch_start = Instant::now();
+        let mut sums = [0.0f64; 6];
+        let mut count = 0usize;
+        for b in 0..steps_per_epoch {
+            let elapsed = elapsed0 + start.elapsed().as_secs_f64();
+            let progress = match budget_s {
+                Some(t) => elapsed / t,
+                None => step as f64 / total_steps.max(1) as f64,
+            };
+            if progress >= 1.0 {
+                done = true;
+                break;
+            }
+            let lr =
+                1e-6 + 0.5 * (args.lr - 1e-6) * (1.0 + (std::f64::consts::PI * progress).cos());
+            let idx = &order[b * args.batch..(b + 1) * args.batch];
+            let batch = make_batch(&shard, &targets, idx, &device);
+            let out = model.forward(batch.patches.clone());
+            let l = losses(&out, &batch, &weights);
+            let total: f32 = l.total.clone().into_scalar();
+            if !total.is_finite() {
+                bail!("the loss became {total} at step {step}; lower --lr");
+            }
+            let terms: Vec<f32> = l.terms.iter().map(|t| t.clone().into_scalar()).collect();
+            let grads = GradientsParams::from_grads(l.total.backward(), &model);
+            model = optim.step(lr, model, grads);
+            step += 1;
+            samples += args.batch;
+            count += 1;
+            sums[0] += f64::from(total);
+            for (s, t) in sums[1..].iter_mut().zip(&terms) {
+                *s += f64::from(*t);
+            }
+            let rate = (count * args.batch) as f64 / epoch_start.elapsed().as_secs_f64();
+            if step % 10 == 0 {
+                writeln!(
+                    csv,
+                    "{step},{epoch},{lr:.3e},{rate:.1},{total:.5},{},",
+                    terms
+                        .iter()
+                        .map(|t| format!("{t:.5}"))
+                        .collect::<Vec<_>>()
+                        .join(",")
+                )?;
+            }
+            bar.set_message(format!(
+                "epoch {epoch} loss {:.3} lr {lr:.1e} {rate:.1} samples/s",
+                sums[0] / count as f64
+            ));
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        let rate = (count * args.batch) as f64 / epoch_start.elapsed().as_secs_f64().max(1e-9);
+        epoch_rates.push(rate);
+        // checkpoint, export, validate
+        std::fs::create_dir_all(&ckpt)?;
+        model
+            .clone()
+            .save_file(ckpt.join("model"))
+            .map_err(|e| anyhow::anyhow!("cannot save the checkpoint: {e:?}"))?;
+        optim
+            .save(ckpt.join("optim"))
+            .map_err(|e| anyhow::anyhow!("cannot save the optimiser: {e:?}"))?;
+        let st = State {
+            config: config.clone(),
+            step,
+            epoch: epoch + 1,
+            elapsed_s: elapsed0 + start.elapsed().as_secs_f64(),
+            samples,
+            seed: args.seed,
+        };
+        std::fs::write(ckpt.join("state.json"), serde_json::to_string_pretty(&st)?)?;
+        let net = TogNet::new(&model, config.clone());
+        net.save(&args.out)?;
+        if let (Some(root), false) = (&args.val_data, args.val_scenes.is_empty()) {
+            let t = Instant::now();
+            last_val = validate(&net, root, &args.val_scenes, args.val_views)?;
+            tracing::info!(
+                epoch,
+                val_ap = last_val,
+                s = t.elapsed().as_secs_f64(),
+                "validation"
+            );
+            writeln!(csv, "{step},{epoch},,,,,,,,,{last_val:.3}")?;
+        }
+        csv.flush()?;
+        common::plot_loss_csv(&csv_path, &png_path)?;
+        eprintln!(
+            "epoch {epoch}: loss {:.4} ({}), {rate:.1} samples/s, val AP {last_val:.2}",
+            sums[0] / count.max(1) as f64,
+            LOSS_TERMS
+                .iter()
+                .zip(&sums[1..])
+                .map(|(n, s)| format!("{n} {:.4}", s / count.max(1) as f64))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        if done {
+            break;
+        }
+    }
+    let wall = elapsed0 + start.elapsed().as_secs_f64();
+    let summary = serde_json::json!({
+        "patches": n,
+        "steps": step,
+        "samples": samples,
+        "wall_s": wall,
+        "samples_per_s": epoch_rates,
+        "val_ap": last_val,
+        "out": args.out,
+    });
+    eprintln!(
+        "trained {step} steps ({samples} samples) in {wall:.0} s; weights in {}",
+        args.out.display()
+    );
+    if args.json {
+        println!("{summary}");
+    }
+    Ok(())
+}

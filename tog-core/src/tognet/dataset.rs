@@ -1,0 +1,629 @@
+//! The region-focal dataset (the paper's Sec. "Region-focal Dataset Generation"): from one
+//! view of a scene and its 6-DoF labels, region centres are drawn from the graspable-area
+//! heatmap ([`super::centers`]), a 64 × 64 × 6 patch is cropped around each
+//! ([`crate::patch`]), and the labels within `radius` (2 cm) of the centre are kept in the
+//! region's local frame ([`super::representation`]).
+//!
+//! Labels are first moved to one grasp depth, [`GRASP_DEPTH`]: graspnet's depth slides the
+//! gripper along its approach with the contact line fixed at `t + depth·approach`, so a
+//! label of depth `d` becomes the same contact with `t' = t + (d − 0.02)·approach`. The
+//! network then predicts one grasp point per (θ, γ, β), not four depths of it.
+//!
+//! [`HeadTargets::encode`] turns a region's labels into the heads' targets with the
+//! model's (γ, β) anchors; it runs when a shard is loaded for training, so the anchors,
+//! which belong to the model and are refined from the training labels, are not baked into
+//! the shards. [`RegionShard`] is the on-disk form (one numpy `.npz` per scene).
+
+use std::path::Path;
+
+use nalgebra::{Point3, Rotation3, Vector3};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use super::centers::{CenterParams, graspable_heatmap, sample_centers};
+use super::representation::{
+    ANCHORS_PER_AXIS, LocalGrasp, MAX_OFFSET, OrientationAnchors, THETA_BINS, encode, theta_to_bin,
+};
+use crate::error::{Error, Result};
+use crate::frame::RgbdFrame;
+use crate::grasp::{Grasp, GraspSet};
+use crate::io::npz::{NpyArray, NpyData, read_npz, write_npz};
+use crate::patch::{PATCH_CHANNELS, PatchParams, crop_patches};
+
+/// The graspnet depth every label is moved to, and every prediction decoded with, metres.
+pub const GRASP_DEPTH: f64 = 0.02;
+/// Number of (γ, β) anchors.
+pub const NUM_ANCHORS: usize = ANCHORS_PER_AXIS * ANCHORS_PER_AXIS;
+/// Width of the regression targets, metres: `ln(w / WIDTH_SCALE)` is regressed.
+pub const WIDTH_SCALE: f64 = 0.06;
+/// Values per label row of a shard: `dx, dy, dz, θ, β, γ, width, score`.
+pub const LABEL_COLS: usize = 8;
+
+/// The same grasp (same contact line) at graspnet depth [`GRASP_DEPTH`].
+pub fn at_grasp_depth(g: &Grasp) -> Grasp {
+    let mut out = *g;
+    out.translation += (g.depth - GRASP_DEPTH) * g.approach();
+    out.depth = GRASP_DEPTH;
+    out
+}
+
+/// How regions are drawn from a view.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RegionParams {
+    /// Labels farther than this from the centre are dropped, metres (the paper's `r`).
+    pub radius: f64,
+    /// At most this many regions per view (a seeded random subset of the grid centres).
+    pub max_per_view: usize,
+    /// The heatmap and its grid sampling.
+    pub centers: CenterParams,
+    /// The patch crop.
+    pub patch: PatchParams,
+}
+
+impl Default for RegionParams {
+    fn default() -> Self {
+        Self {
+            radius: 0.02,
+            max_per_view: 128,
+            centers: CenterParams::default(),
+            patch: PatchParams::default(),
+        }
+    }
+}
+
+/// A label in a region's frame, with its quality (`1.1 − μ`, higher is better).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RegionLabel {
+    /// The grasp relative to the region centre.
+    pub grasp: LocalGrasp,
+    /// `1.1 − μ` of the label.
+    pub score: f64,
+}
+
+impl RegionLabel {
+    fn to_row(self) -> [f32; LABEL_COLS] {
+        let g = self.grasp;
+        [
+            g.offset.x as f32,
+            g.offset.y as f32,
+            g.offset.z as f32,
+            g.theta as f32,
+            g.beta as f32,
+            g.gamma as f32,
+            g.width as f32,
+            self.score as f32,
+        ]
+    }
+
+    fn from_row(r: &[f32]) -> Self {
+        let v = |i: usize| f64::from(r[i]);
+        Self {
+            grasp: LocalGrasp {
+                offset: Vector3::new(v(0), v(1), v(2)),
+                theta: v(3),
+                beta: v(4),
+                gamma: v(5),
+                width: v(6),
+            },
+            score: v(7),
+        }
+    }
+}
+
+/// The labels (already at [`GRASP_DEPTH`]) whose grasp point is within `radius` of
+/// `center`, in the region frame. Labels that have no representation (approach towards
+/// the camera) are skipped.
+pub fn region_labels(labels: &[Grasp], center: &Point3<f64>, radius: f64) -> Vec<RegionLabel> {
+    let r2 = radius * radius;
+    let reach = radius.min(MAX_OFFSET * 3f64.sqrt());
+    labels
+        .iter()
+        .filter(|g| (g.translation - center.coords).norm_squared() <= r2.min(reach * reach))
+        .filter_map(|g| {
+            encode(g, center).map(|grasp| RegionLabel {
+                grasp,
+                score: g.score,
+            })
+        })
+        .collect()
+}
+
+/// The regions of one view: patches and, per patch, its labels.
+#[derive(Clone, Debug)]
+pub struct RegionView {
+    /// `[K, 6, S, S]` patches (see [`crate::patch::PatchBatch`]).
+    pub patches: crate::patch::PatchBatch,
+    /// Labels of each patch, same order as the patches.
+    pub labels: Vec<Vec<RegionLabel>>,
+}
+
+/// Draws the regions of one view: heatmap of `labels` (camera frame, any depth), grid
+/// centres, a random subset of at most `max_per_view` of them (seeded), patches and
+/// region labels. A view without labels gives no region.
+pub fn region_view(
+    frame: &RgbdFrame,
+    labels: &GraspSet,
+    params: &RegionParams,
+    seed: u64,
+) -> Result<RegionView> {
+    if !(params.radius > 0.0 && params.radius.is_finite()) {
+        return Err(Error::invalid_argument(
+            "region params",
+            format!("radius must be > 0 m, got {}", params.radius),
+        ));
+    }
+    let moved: Vec<Grasp> = labels.iter().map(at_grasp_depth).collect();
+    let moved_set = GraspSet::from(moved.clone());
+    let heat = graspable_heatmap(frame, &moved_set, &params.centers)?;
+    let mut centers = sample_centers(frame, &heat, &params.centers)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    centers.shuffle(&mut rng);
+    centers.truncate(params.max_per_view);
+    let patches = crop_patches(frame, &centers, &params.patch)?;
+    let labels = centers
+        .iter()
+        .map(|c| region_labels(&moved, c, params.radius))
+        .collect();
+    Ok(RegionView { patches, labels })
+}
+
+/// The heads' targets of one region (see the crate README for the losses that use them).
+///
+/// Orientation and position targets are per θ bin and anchor, `cell = bin · 49 + anchor`
+/// with `anchor = γ_index + 7 · β_index`: the fine heads are conditioned on θ's bin.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HeadTargets {
+    /// Share of the labels' quality in each θ bin (sums to 1; all 0 without labels).
+    pub theta_dist: [f32; THETA_BINS],
+    /// Quality-weighted mean residual of each bin's labels, bin widths.
+    pub theta_residual: [f32; THETA_BINS],
+    /// 1 where the bin holds a label.
+    pub theta_mask: [f32; THETA_BINS],
+    /// Soft multi-label target per cell: `max exp(−d²/2σ²)` over the bin's labels, `d`
+    /// the angle between the anchor's and the label's `Rz(γ)·Ry(β)`.
+    pub anchor_soft: Vec<f32>,
+    /// Per cell: `Δx, Δy, Δz` ÷ 2 cm and `ln(w / 6 cm)` of the best label nearest to the
+    /// cell's anchor.
+    pub anchor_reg: Vec<f32>,
+    /// 1 where a label's nearest anchor is the cell's.
+    pub anchor_mask: Vec<f32>,
+}
+
+/// σ of the anchors' soft labels, radians (half the initial anchor spacing, 12.9°).
+pub const ANCHOR_SIGMA: f64 = std::f64::consts::PI / 14.0;
+
+fn orientation(gamma: f64, beta: f64) -> Rotation3<f64> {
+    Rotation3::from_axis_angle(&Vector3::z_axis(), gamma)
+        * Rotation3::from_axis_angle(&Vector3::y_axis(), beta)
+}
+
+impl HeadTargets {
+    /// Cells of the orientation and position targets.
+    pub const CELLS: usize = THETA_BINS * NUM_ANCHORS;
+
+    /// The targets of a region with `labels`, for the model's `anchors`.
+    pub fn encode(labels: &[RegionLabel], anchors: &OrientationAnchors) -> Self {
+        let mut t = Self {
+            theta_dist: [0.0; THETA_BINS],
+            theta_residual: [0.0; THETA_BINS],
+            theta_mask: [0.0; THETA_BINS],
+            anchor_soft: vec![0.0; Self::CELLS],
+            anchor_reg: vec![0.0; Self::CELLS * 4],
+            anchor_mask: vec![0.0; Self::CELLS],
+        };
+        if labels.is_empty() {
+            return t;
+        }
+        let anchor_rot: Vec<Rotation3<f64>> = (0..NUM_ANCHORS)
+            .map(|a| {
+                let (g, b) = anchors.angles(a).expect("anchor index < 49");
+                orientation(g, b)
+            })
+            .collect();
+        let mut weight = [0.0f64; THETA_BINS];
+        let mut residual = [0.0f64; THETA_BINS];
+        let mut best_score = vec![f64::NEG_INFINITY; Self::CELLS];
+        let two_s2 = 2.0 * ANCHOR_SIGMA * ANCHOR_SIGMA;
+        for l in labels {
+            let g = &l.grasp;
+            let (bin, res) = theta_to_bin(g.theta);
+            let w = l.score.max(1e-3);
+            weight[bin] += w;
+            residual[bin] += w * res;
+            let rot = orientation(g.gamma, g.beta);
+            for (a, ra) in anchor_rot.iter().enumerate() {
+                let d = ra.angle_to(&rot);
+                let soft = (-(d * d) / two_s2).exp() as f32;
+                let cell = bin * NUM_ANCHORS + a;
+                t.anchor_soft[cell] = t.anchor_soft[cell].max(soft);
+            }
+            let cell = bin * NUM_ANCHORS + anchors.index_of(g.gamma, g.beta);
+            if l.score > best_score[cell] {
+                best_score[cell] = l.score;
+                let o = g.offset / MAX_OFFSET;
+                let width = g.width.max(1e-3) / WIDTH_SCALE;
+                t.anchor_reg[cell * 4..cell * 4 + 4].copy_from_slice(&[
+                    o.x as f32,
+                    o.y as f32,
+                    o.z as f32,
+                    width.ln() as f32,
+                ]);
+                t.anchor_mask[cell] = 1.0;
+            }
+        }
+        let total: f64 = weight.iter().sum();
+        for b in 0..THETA_BINS {
+            if weight[b] > 0.0 {
+                t.theta_dist[b] = (weight[b] / total) as f32;
+                t.theta_residual[b] = (residual[b] / weight[b]) as f32;
+                t.theta_mask[b] = 1.0;
+            }
+        }
+        t
+    }
+}
+
+/// Regions of many views as stored on disk: one numpy `.npz` with
+/// - `rgb` `[N, 3, S, S]` u8, `xyz` `[N, 3, S, S]` f32 (the patch channels, see
+///   [`crate::patch`]), `valid` `[N, S, S]` bool;
+/// - `centers` `[N, 3]` f64, camera frame; `source` `[N, 2]` i32: scene id, view;
+/// - `labels` `[M, 8]` f32 rows `dx, dy, dz, θ, β, γ, width, score` and `label_start`
+///   `[N + 1]` i64: patch `i` owns rows `label_start[i]..label_start[i + 1]`;
+/// - `params` `[1]` u8 array holding the [`RegionParams`] as JSON bytes.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RegionShard {
+    /// Patch side `S`.
+    pub size: usize,
+    /// `[N, 6, S, S]` patch values (RGB in `[0, 1]`, centred XYZ ÷ `xyz_scale`).
+    pub data: Vec<f32>,
+    /// `[N, S, S]` depth validity.
+    pub valid: Vec<bool>,
+    /// Region centres.
+    pub centers: Vec<Point3<f64>>,
+    /// `(scene id, view)` of each patch.
+    pub source: Vec<(u32, u32)>,
+    /// Labels of each patch.
+    pub labels: Vec<Vec<RegionLabel>>,
+    /// How the regions were drawn.
+    pub params: RegionParams,
+}
+
+impl RegionShard {
+    /// An empty shard for patches drawn with `params`.
+    pub fn new(params: RegionParams) -> Self {
+        Self {
+            size: params.patch.size,
+            params,
+            ..Self::default()
+        }
+    }
+
+    /// Number of patches.
+    pub fn len(&self) -> usize {
+        self.centers.len()
+    }
+
+    /// True without patches.
+    pub fn is_empty(&self) -> bool {
+        self.centers.is_empty()
+    }
+
+    /// Values of one patch, `[6, S, S]`.
+    pub fn patch(&self, i: usize) -> &[f32] {
+        let n = PATCH_CHANNELS * self.size * self.size;
+        &self.data[i * n..(i + 1) * n]
+    }
+
+    /// Appends the regions of one view.
+    pub fn push_view(&mut self, scene: u32, view: u32, regions: RegionView) -> Result<()> {
+        if regions.patches.params.size != self.size {
+            return Err(Error::invalid_argument(
+                "regions",
+                format!(
+                    "patch size {} does not match the shard's {}",
+                    regions.patches.params.size, self.size
+                ),
+            ));
+        }
+        self.data.extend_from_slice(&regions.patches.data);
+        self.valid.extend_from_slice(&regions.patches.valid);
+        self.source
+            .extend(std::iter::repeat_n((scene, view), regions.patches.len()));
+        self.centers.extend(regions.patches.centers);
+        self.labels.extend(regions.labels);
+        Ok(())
+    }
+
+    /// Appends another shard (same patch geometry).
+    pub fn append(&mut self, other: RegionShard) -> Result<()> {
+        if self.is_empty() && self.data.is_empty() {
+            self.size = other.size;
+            self.params = other.params;
+        }
+        if other.size != self.size || other.params.patch != self.params.patch {
+            return Err(Error::invalid_argument(
+                "shard",
+                format!(
+                    "patch geometry {:?} does not match {:?}",
+                    other.params.patch, self.params.patch
+                ),
+            ));
+        }
+        self.data.extend(other.data);
+        self.valid.extend(other.valid);
+        self.centers.extend(other.centers);
+        self.source.extend(other.source);
+        self.labels.extend(other.labels);
+        Ok(())
+    }
+
+    /// Writes the shard (deflated `.npz`).
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let n = self.len();
+        let s = self.size;
+        let plane = s * s;
+        let mut rgb = Vec::with_capacity(n * 3 * plane);
+        let mut xyz = Vec::with_capacity(n * 3 * plane);
+        for i in 0..n {
+            let p = self.patch(i);
+            rgb.extend(p[..3 * plane].iter().map(|v| (v * 255.0).round() as u8));
+            xyz.extend_from_slice(&p[3 * plane..]);
+        }
+        let mut rows = Vec::new();
+        let mut start = vec![0i64];
+        for l in &self.labels {
+            for r in l {
+                rows.extend_from_slice(&r.to_row());
+            }
+            start.push((rows.len() / LABEL_COLS) as i64);
+        }
+        let centers: Vec<f64> = self.centers.iter().flat_map(|c| [c.x, c.y, c.z]).collect();
+        let source: Vec<i32> = self
+            .source
+            .iter()
+            .flat_map(|&(a, b)| [a as i32, b as i32])
+            .collect();
+        let params = serde_json::to_vec(&self.params).map_err(|e| {
+            Error::invalid_argument("shard params", format!("cannot serialise: {e}"))
+        })?;
+        let m = rows.len() / LABEL_COLS;
+        let arrays = [
+            ("rgb", NpyArray::u8(vec![n, 3, s, s], rgb)?),
+            ("xyz", NpyArray::f32(vec![n, 3, s, s], xyz)?),
+            ("valid", NpyArray::bool(vec![n, s, s], self.valid.clone())?),
+            ("centers", NpyArray::f64(vec![n, 3], centers)?),
+            ("source", NpyArray::i32(vec![n, 2], source)?),
+            ("labels", NpyArray::f32(vec![m, LABEL_COLS], rows)?),
+            ("label_start", NpyArray::i64(vec![n + 1], start)?),
+            ("params", NpyArray::u8(vec![params.len()], params)?),
+        ];
+        let refs: Vec<(&str, &NpyArray)> = arrays.iter().map(|(k, v)| (*k, v)).collect();
+        write_npz(path, &refs, true)
+    }
+
+    /// Reads a shard written by [`RegionShard::write`] (or by any tool that writes the
+    /// same arrays).
+    pub fn read(path: &Path) -> Result<Self> {
+        let mut arrays = read_npz(path)?;
+        let bad = |reason: String| Error::format(path, reason);
+        let mut take = |name: &str| {
+            arrays
+                .remove(name)
+                .ok_or_else(|| Error::format(path, format!("region shard has no `{name}` array")))
+        };
+        let rgb = take("rgb")?;
+        let xyz = take("xyz")?;
+        let valid = take("valid")?;
+        let centers = take("centers")?;
+        let source = take("source")?;
+        let labels = take("labels")?;
+        let start = take("label_start")?;
+        let params = take("params")?;
+        let bytes = |a: NpyArray, name: &str| match a.data {
+            NpyData::U8(v) => Ok(v),
+            other => Err(bad(format!("`{name}` must be u8, got {}", other.descr()))),
+        };
+        let params: RegionParams = serde_json::from_slice(&bytes(params, "params")?)
+            .map_err(|e| bad(format!("`params` is not RegionParams JSON: {e}")))?;
+        let shape = rgb.shape.clone();
+        if shape.len() != 4 || shape[1] != 3 || shape[2] != shape[3] {
+            return Err(bad(format!("`rgb` must be [N, 3, S, S], got {shape:?}")));
+        }
+        let (n, s) = (shape[0], shape[2]);
+        let expect = |a: &NpyArray, want: &[usize], name: &str| {
+            if a.shape == want {
+                Ok(())
+            } else {
+                Err(bad(format!(
+                    "`{name}` must be {want:?} for {n} patches, got {:?}",
+                    a.shape
+                )))
+            }
+        };
+        expect(&xyz, &[n, 3, s, s], "xyz")?;
+        expect(&valid, &[n, s, s], "valid")?;
+        expect(&centers, &[n, 3], "centers")?;
+        expect(&source, &[n, 2], "source")?;
+        expect(&start, &[n + 1], "label_start")?;
+        if labels.shape.len() != 2 || labels.shape[1] != LABEL_COLS {
+            return Err(bad(format!(
+                "`labels` must be [M, {LABEL_COLS}], got {:?}",
+                labels.shape
+            )));
+        }
+        let rows = labels.to_f32();
+        let m = labels.shape[0];
+        let start: Vec<i64> = start.to_f64().iter().map(|&v| v as i64).collect();
+        if start[0] != 0 || start[n] as usize != m || start.windows(2).any(|w| w[1] < w[0]) {
+            return Err(bad(format!(
+                "`label_start` must rise from 0 to the {m} label rows"
+            )));
+        }
+        let plane = s * s;
+        let rgb = bytes(rgb, "rgb")?;
+        let xyz = xyz.to_f32();
+        let mut data = Vec::with_capacity(n * PATCH_CHANNELS * plane);
+        for i in 0..n {
+            data.extend(
+                rgb[i * 3 * plane..(i + 1) * 3 * plane]
+                    .iter()
+                    .map(|&v| f32::from(v) / 255.0),
+            );
+            data.extend_from_slice(&xyz[i * 3 * plane..(i + 1) * 3 * plane]);
+        }
+        let c = centers.to_f64();
+        let src = source.to_f64();
+        Ok(Self {
+            size: s,
+            data,
+            valid: valid.to_bool(),
+            centers: c.chunks(3).map(|v| Point3::new(v[0], v[1], v[2])).collect(),
+            source: src.chunks(2).map(|v| (v[0] as u32, v[1] as u32)).collect(),
+            labels: start
+                .windows(2)
+                .map(|w| {
+                    rows[w[0] as usize * LABEL_COLS..w[1] as usize * LABEL_COLS]
+                        .chunks(LABEL_COLS)
+                        .map(RegionLabel::from_row)
+                        .collect()
+                })
+                .collect(),
+            params,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tognet::representation::{bin_to_theta, rotation_of};
+    use approx::assert_relative_eq;
+
+    fn label(offset: Vector3<f64>, theta: f64, beta: f64, gamma: f64, score: f64) -> RegionLabel {
+        RegionLabel {
+            grasp: LocalGrasp {
+                offset,
+                theta,
+                beta,
+                gamma,
+                width: 0.04,
+            },
+            score,
+        }
+    }
+
+    #[test]
+    fn depth_move_keeps_the_contact_line() {
+        let r = rotation_of(0.3, 0.2, -0.1);
+        let g = Grasp {
+            score: 1.0,
+            width: 0.05,
+            height: 0.02,
+            depth: 0.04,
+            rotation: r,
+            translation: Vector3::new(0.1, 0.0, 0.5),
+            object_id: 3,
+        };
+        let m = at_grasp_depth(&g);
+        assert_relative_eq!(m.depth, GRASP_DEPTH);
+        assert_relative_eq!(m.contact_center(), g.contact_center(), epsilon = 1e-12);
+    }
+
+    #[test]
+    fn region_labels_keep_only_the_ball() {
+        let c = Point3::new(0.0, 0.0, 0.5);
+        let mk = |dx: f64| Grasp {
+            score: 0.9,
+            width: 0.05,
+            height: 0.02,
+            depth: GRASP_DEPTH,
+            rotation: rotation_of(0.1, 0.0, 0.0),
+            translation: c.coords + Vector3::new(dx, 0.0, 0.0),
+            object_id: 1,
+        };
+        let kept = region_labels(&[mk(0.005), mk(0.019), mk(0.021), mk(-0.05)], &c, 0.02);
+        assert_eq!(kept.len(), 2);
+        assert_relative_eq!(kept[0].grasp.offset.x, 0.005, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn targets_put_mass_on_the_labels_bin_and_anchor() {
+        let anchors = OrientationAnchors::default();
+        let (g, b) = anchors.angles(3 + 7 * 4).expect("anchor");
+        let theta = bin_to_theta(2, 0.25);
+        let l = label(Vector3::new(0.01, -0.005, 0.0), theta, b, g, 0.9);
+        let t = HeadTargets::encode(&[l], &anchors);
+        assert_eq!(t.theta_dist, [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
+        assert_relative_eq!(t.theta_residual[2], 0.25, epsilon = 1e-5);
+        let cell = 2 * NUM_ANCHORS + 3 + 7 * 4;
+        assert_relative_eq!(t.anchor_soft[cell], 1.0, epsilon = 1e-6);
+        assert_eq!(t.anchor_mask.iter().sum::<f32>(), 1.0);
+        assert_eq!(t.anchor_mask[cell], 1.0);
+        let reg = &t.anchor_reg[cell * 4..cell * 4 + 4];
+        assert_relative_eq!(reg[0], 0.5, epsilon = 1e-5);
+        assert_relative_eq!(reg[1], -0.25, epsilon = 1e-5);
+        assert_relative_eq!(f64::from(reg[3]), (0.04f64 / 0.06).ln(), epsilon = 1e-5);
+        // a neighbouring anchor (25.7° away) gets a partial soft label, other bins nothing
+        let near = t.anchor_soft[cell + 1];
+        assert!(
+            near > 0.05 && near < 0.3,
+            "soft label of the neighbour {near}"
+        );
+        assert!(t.anchor_soft[..2 * NUM_ANCHORS].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn no_labels_no_targets() {
+        let t = HeadTargets::encode(&[], &OrientationAnchors::default());
+        assert!(t.theta_mask.iter().all(|&v| v == 0.0));
+        assert!(t.anchor_soft.iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn shard_round_trip_and_corrupt_files() {
+        let dir = tempfile::tempdir().expect("dir");
+        let params = RegionParams {
+            patch: PatchParams {
+                size: 4,
+                ..PatchParams::default()
+            },
+            ..RegionParams::default()
+        };
+        let mut shard = RegionShard::new(params);
+        let n = 2;
+        shard.data = (0..n * PATCH_CHANNELS * 16)
+            .map(|i| {
+                if i % 96 < 48 {
+                    (i % 256) as f32 / 255.0
+                } else {
+                    i as f32 * 0.01
+                }
+            })
+            .collect();
+        shard.valid = (0..n * 16).map(|i| i % 3 == 0).collect();
+        shard.centers = vec![Point3::new(0.1, 0.2, 0.5), Point3::new(-0.1, 0.0, 0.6)];
+        shard.source = vec![(7, 0), (7, 3)];
+        shard.labels = vec![
+            vec![label(Vector3::new(0.01, 0.0, 0.0), 0.2, 0.1, -0.2, 0.8)],
+            vec![],
+        ];
+        let path = dir.path().join("s.npz");
+        shard.write(&path).expect("write");
+        let back = RegionShard::read(&path).expect("read");
+        assert_eq!(back.len(), 2);
+        assert_eq!(back.source, shard.source);
+        assert_eq!(back.valid, shard.valid);
+        assert_eq!(back.labels.len(), 2);
+        assert!(back.labels[1].is_empty());
+        assert_relative_eq!(back.labels[0][0].grasp.gamma, -0.2, epsilon = 1e-6);
+        for (a, b) in back.data.iter().zip(&shard.data) {
+            assert_relative_eq!(a, b, epsilon = 1e-6);
+        }
+        std::fs::write(&path, b"PK\x03\x04 not a zip").expect("write junk");
+        let err = RegionShard::read(&path).expect_err("corrupt shard");
+        assert!(err.to_string().contains("s.npz"), "{err}");
+    }
+}

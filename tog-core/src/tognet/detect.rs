@@ -1,0 +1,241 @@
+//! TOGNet as a [`GraspDetector`]: K region centres on the target (the guidance's seeds,
+//! topped up by farthest-point sampling over the target's points), one batched forward
+//! pass over their patches, decoding of the best (θ bin, anchor) cells of every region,
+//! then NMS, the gripper collision filter against the scene around the target, and the
+//! top N.
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use super::dataset::{GRASP_DEPTH, NUM_ANCHORS, WIDTH_SCALE};
+use super::representation::{LocalGrasp, MAX_OFFSET, THETA_BINS, bin_to_theta, decode};
+use super::weights::{RegionPredictions, TogNet};
+use crate::cloud::PointCloud;
+use crate::collision::{CollisionFilter, CollisionParams};
+use crate::detector::GraspDetector;
+use crate::error::{Error, Result};
+use crate::frame::RgbdFrame;
+use crate::grasp::GraspSet;
+use crate::nms::NmsParams;
+use crate::patch::crop_patches;
+use crate::plane::{PlaneParams, fit_dominant_plane};
+use crate::sampling::sample_region_centres;
+use crate::target::Target;
+use crate::tognet::representation::OrientationAnchors;
+
+/// Settings of [`TogNetDetector`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TogNetDetectorConfig {
+    /// Region centres per target (the paper's K).
+    pub num_regions: usize,
+    /// Grasps decoded per region: its best (θ bin, anchor) cells.
+    pub per_region: usize,
+    /// Decoded grasps scoring below this are dropped.
+    pub min_score: f64,
+    /// Non-maximum suppression.
+    pub nms: NmsParams,
+    /// Gripper collision filter against the scene; `None` turns it off.
+    pub collision: Option<CollisionParams>,
+    /// Scene points farther than this from the target's bounding box are left out of the
+    /// collision check, metres (the gripper is at most ~15 cm from its grasp point).
+    pub context: f64,
+    /// At most this many grasps are returned.
+    pub max_grasps: usize,
+}
+
+impl Default for TogNetDetectorConfig {
+    fn default() -> Self {
+        Self {
+            num_regions: 16,
+            per_region: 10,
+            min_score: 0.0,
+            nms: NmsParams::default(),
+            collision: Some(CollisionParams::default()),
+            context: 0.15,
+            max_grasps: 50,
+        }
+    }
+}
+
+/// Decodes the best `per_region` (θ bin, anchor) cells of every region into camera-frame
+/// grasps (score = P(θ bin) · P(anchor | bin); depth [`GRASP_DEPTH`]; offsets clipped to
+/// ±2 cm, widths to `[0, max_width]`). Cells with `|γ| ≥ 60°` are dropped.
+pub fn decode_regions(
+    preds: &RegionPredictions,
+    centers: &[Point3<f64>],
+    anchors: &OrientationAnchors,
+    per_region: usize,
+    max_width: f64,
+) -> Result<GraspSet> {
+    if centers.len() != preds.len {
+        return Err(Error::invalid_argument(
+            "centers",
+            format!(
+                "{} centres for {} predicted regions",
+                centers.len(),
+                preds.len
+            ),
+        ));
+    }
+    let cells = THETA_BINS * NUM_ANCHORS;
+    let mut out = GraspSet::new();
+    for (k, c) in centers.iter().enumerate() {
+        let mut scored: Vec<(f64, usize)> = (0..cells)
+            .map(|cell| {
+                let bin = cell / NUM_ANCHORS;
+                let p = f64::from(preds.theta_prob[k * THETA_BINS + bin])
+                    * f64::from(preds.anchor_prob[k * cells + cell]);
+                (p, cell)
+            })
+            .collect();
+        scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+        for &(score, cell) in scored.iter().take(per_region) {
+            let (bin, anchor) = (cell / NUM_ANCHORS, cell % NUM_ANCHORS);
+            let (gamma, beta) = anchors.angles(anchor).expect("anchor < 49");
+            let residual = f64::from(preds.theta_residual[k * THETA_BINS + bin]).clamp(-0.5, 0.5);
+            let reg = &preds.anchor_reg[(k * cells + cell) * 4..(k * cells + cell) * 4 + 4];
+            let local = LocalGrasp {
+                offset: nalgebra::Vector3::new(
+                    f64::from(reg[0]).clamp(-1.0, 1.0) * MAX_OFFSET,
+                    f64::from(reg[1]).clamp(-1.0, 1.0) * MAX_OFFSET,
+                    f64::from(reg[2]).clamp(-1.0, 1.0) * MAX_OFFSET,
+                ),
+                theta: bin_to_theta(bin, residual),
+                beta,
+                gamma,
+                width: (WIDTH_SCALE * f64::from(reg[3]).clamp(-10.0, 10.0).exp())
+                    .clamp(0.0, max_width),
+            };
+            if let Some(g) = decode(&local, c, GRASP_DEPTH, score) {
+                out.push(g);
+            }
+        }
+    }
+    out.sort_by_score();
+    Ok(out)
+}
+
+/// TOGNet as a grasp detector.
+#[derive(Debug, Clone)]
+pub struct TogNetDetector {
+    net: TogNet,
+    config: TogNetDetectorConfig,
+}
+
+impl TogNetDetector {
+    /// A detector running `net`.
+    pub fn new(net: TogNet, config: TogNetDetectorConfig) -> Result<Self> {
+        if config.num_regions == 0 || config.per_region == 0 || config.max_grasps == 0 {
+            return Err(Error::invalid_argument(
+                "tognet detector config",
+                format!("num_regions, per_region and max_grasps must be > 0, got {config:?}"),
+            ));
+        }
+        if !(config.context.is_finite() && config.context >= 0.0) {
+            return Err(Error::invalid_argument(
+                "tognet detector config",
+                format!("context must be >= 0 m, got {}", config.context),
+            ));
+        }
+        Ok(Self { net, config })
+    }
+
+    /// The shipped network ([`TogNet::pretrained`]) with the default settings.
+    pub fn pretrained() -> Result<Self> {
+        Self::new(TogNet::pretrained()?, TogNetDetectorConfig::default())
+    }
+
+    /// The network.
+    pub fn net(&self) -> &TogNet {
+        &self.net
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &TogNetDetectorConfig {
+        &self.config
+    }
+
+    /// The K region centres for `target`: its seeds first, then farthest-point samples of
+    /// its points (starting nearest to the first seed, or the centroid).
+    pub fn region_centres(&self, frame: &RgbdFrame, target: &Target) -> Result<Vec<Point3<f64>>> {
+        let k = self.config.num_regions;
+        let mut centres: Vec<Point3<f64>> = target.seeds.iter().take(k).copied().collect();
+        if centres.len() < k {
+            let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
+            let extra = sample_region_centres(cloud.points(), k, centres.first());
+            for p in extra {
+                if centres.len() == k {
+                    break;
+                }
+                if !centres.contains(&p) {
+                    centres.push(p);
+                }
+            }
+        }
+        Ok(centres)
+    }
+
+    fn collision_filter(
+        &self,
+        frame: &RgbdFrame,
+        centres: &[Point3<f64>],
+        params: CollisionParams,
+    ) -> Result<CollisionFilter> {
+        let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let mut hi = -lo;
+        for c in centres {
+            lo = lo.inf(c);
+            hi = hi.sup(c);
+        }
+        let m = self.config.context;
+        let scene = PointCloud::from_frame(frame);
+        let near: Vec<Point3<f64>> = scene
+            .points()
+            .iter()
+            .filter(|p| (0..3).all(|i| p[i] >= lo[i] - m && p[i] <= hi[i] + m))
+            .copied()
+            .collect();
+        let mut filter = CollisionFilter::new(&near, params)?;
+        if let Some(plane) = fit_dominant_plane(&near, &PlaneParams::default()) {
+            filter = filter.with_support(plane, &near);
+        }
+        Ok(filter.with_visibility(frame.depth().clone(), *frame.intrinsics()))
+    }
+}
+
+impl GraspDetector for TogNetDetector {
+    fn name(&self) -> &str {
+        "tognet"
+    }
+
+    #[tracing::instrument(name = "tognet_detect", skip_all, fields(mask_pixels = target.mask.count()))]
+    fn detect(&self, frame: &RgbdFrame, target: &Target) -> Result<GraspSet> {
+        target.validate_for(frame)?;
+        let centres = self.region_centres(frame, target)?;
+        if centres.is_empty() {
+            return Ok(GraspSet::new());
+        }
+        let patches = crop_patches(frame, &centres, &self.net.config().patch)?;
+        let preds = self.net.infer(&patches)?;
+        let max_width = self
+            .config
+            .collision
+            .map_or(0.1, |c| c.gripper.max_width.min(0.1));
+        let mut grasps = decode_regions(
+            &preds,
+            &centres,
+            &self.net.config().anchors,
+            self.config.per_region,
+            max_width,
+        )?;
+        grasps.retain(|g| g.score >= self.config.min_score);
+        let mut grasps = grasps.nms(&self.config.nms);
+        if let Some(params) = self.config.collision {
+            let filter = self.collision_filter(frame, &centres, params)?;
+            grasps = filter.filter(&grasps);
+        }
+        grasps.sort_by_score();
+        Ok(grasps.top_k(self.config.max_grasps))
+    }
+}

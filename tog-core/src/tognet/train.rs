@@ -1,0 +1,278 @@
+//! Training pieces a training loop needs (the `train_tognet` example is one such loop):
+//! anchors refined from the training labels, batches of patches with their
+//! [`HeadTargets`], and the paper's loss
+//! `L = L_angle_cls + L_angle_reg + L_orientation + L_offset + L_width`:
+//!
+//! - `L_angle_cls`: cross-entropy of the θ-bin logits against the labels' quality-weighted
+//!   bin distribution (regions with labels);
+//! - `L_angle_reg`: smooth-L1 of the residual of every bin holding labels;
+//! - `L_orientation`: focal loss (quality-focal form, γ = 2, soft targets) over all
+//!   (bin, anchor) cells, normalised by the number of labelled cells;
+//! - `L_offset`, `L_width`: smooth-L1 of `Δt / 2 cm` and `ln(w / 6 cm)` on labelled cells.
+
+use burn::prelude::{Device, Tensor, TensorData};
+use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
+
+use super::dataset::{HeadTargets, NUM_ANCHORS, RegionLabel, RegionShard};
+use super::net::TogNetOutput;
+use super::representation::{OrientationAnchors, THETA_BINS};
+use crate::patch::PATCH_CHANNELS;
+
+/// Weights of the loss terms (all 1 in the paper).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossWeights {
+    /// θ-bin cross-entropy.
+    pub angle_cls: f32,
+    /// θ residual.
+    pub angle_reg: f32,
+    /// Anchor focal loss.
+    pub orientation: f32,
+    /// Position offset.
+    pub offset: f32,
+    /// Width.
+    pub width: f32,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        Self {
+            angle_cls: 1.0,
+            angle_reg: 1.0,
+            orientation: 1.0,
+            offset: 1.0,
+            width: 1.0,
+        }
+    }
+}
+
+/// The anchors refined to the (γ, β) of `labels` by `steps` Lloyd iterations from the
+/// default `k·π/7` grid (HGGD's anchor learning, run once on the whole training set).
+pub fn refine_anchors<'a>(
+    labels: impl IntoIterator<Item = &'a RegionLabel>,
+    steps: usize,
+) -> OrientationAnchors {
+    let samples: Vec<(f64, f64)> = labels
+        .into_iter()
+        .map(|l| (l.grasp.gamma, l.grasp.beta))
+        .collect();
+    let mut anchors = OrientationAnchors::default();
+    anchors.refine(&samples, steps);
+    anchors
+}
+
+/// A training batch on a device.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// `[B, 6, S, S]` patches.
+    pub patches: Tensor<4>,
+    /// `[B, 6]`.
+    pub theta_dist: Tensor<2>,
+    /// `[B, 6]`.
+    pub theta_residual: Tensor<2>,
+    /// `[B, 6]`.
+    pub theta_mask: Tensor<2>,
+    /// `[B, 6, 49]`.
+    pub anchor_soft: Tensor<3>,
+    /// `[B, 6, 49, 4]`.
+    pub anchor_reg: Tensor<4>,
+    /// `[B, 6, 49]`.
+    pub anchor_mask: Tensor<3>,
+    /// Regions with at least one label.
+    pub labelled: usize,
+}
+
+/// Assembles patches `idx` of `shard` and their `targets` into a batch on `device`.
+pub fn make_batch(
+    shard: &RegionShard,
+    targets: &[HeadTargets],
+    idx: &[usize],
+    device: &Device,
+) -> Batch {
+    let b = idx.len();
+    let s = shard.size;
+    let mut x = Vec::with_capacity(b * PATCH_CHANNELS * s * s);
+    let (mut td, mut tr, mut tm) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut soft, mut reg, mut mask) = (Vec::new(), Vec::new(), Vec::new());
+    let mut labelled = 0;
+    for &i in idx {
+        x.extend_from_slice(shard.patch(i));
+        let t = &targets[i];
+        td.extend_from_slice(&t.theta_dist);
+        tr.extend_from_slice(&t.theta_residual);
+        tm.extend_from_slice(&t.theta_mask);
+        soft.extend_from_slice(&t.anchor_soft);
+        reg.extend_from_slice(&t.anchor_reg);
+        mask.extend_from_slice(&t.anchor_mask);
+        labelled += usize::from(t.theta_mask.iter().any(|&m| m > 0.0));
+    }
+    let t2 = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [b, THETA_BINS]), device);
+    let t3 = |v: Vec<f32>| {
+        Tensor::<3>::from_data(TensorData::new(v, [b, THETA_BINS, NUM_ANCHORS]), device)
+    };
+    Batch {
+        patches: Tensor::from_data(TensorData::new(x, [b, PATCH_CHANNELS, s, s]), device),
+        theta_dist: t2(td),
+        theta_residual: t2(tr),
+        theta_mask: t2(tm),
+        anchor_soft: t3(soft),
+        anchor_reg: Tensor::from_data(
+            TensorData::new(reg, [b, THETA_BINS, NUM_ANCHORS, 4]),
+            device,
+        ),
+        anchor_mask: t3(mask),
+        labelled,
+    }
+}
+
+/// The loss and its terms.
+#[derive(Debug, Clone)]
+pub struct Losses {
+    /// Weighted sum (backpropagate this).
+    pub total: Tensor<1>,
+    /// `[angle_cls, angle_reg, orientation, offset, width]`, unweighted.
+    pub terms: [Tensor<1>; 5],
+}
+
+/// Names of [`Losses::terms`].
+pub const LOSS_TERMS: [&str; 5] = ["angle_cls", "angle_reg", "orientation", "offset", "width"];
+
+fn smooth_l1<const D: usize>(d: Tensor<D>) -> Tensor<D> {
+    // beta = 1: 0.5 d² for |d| < 1, |d| − 0.5 otherwise
+    let a = d.abs();
+    let quad = a.clone().clamp_max(1.0);
+    quad.clone() * quad.clone() * 0.5 + (a - quad)
+}
+
+/// The paper's loss for `out` against `batch`.
+pub fn losses(out: &TogNetOutput, batch: &Batch, w: &LossWeights) -> Losses {
+    let [b, _] = batch.theta_dist.dims();
+    let labelled = batch.theta_mask.clone().max_dim(1).sum().clamp_min(1.0);
+    let angle_cls =
+        -(log_softmax(out.theta_logits.clone(), 1) * batch.theta_dist.clone()).sum() / labelled;
+    let bins = batch.theta_mask.clone().sum().clamp_min(1.0);
+    let angle_reg = (smooth_l1(out.theta_residual.clone() - batch.theta_residual.clone())
+        * batch.theta_mask.clone())
+    .sum()
+        / bins;
+    let x = out.anchor_logits.clone();
+    let t = batch.anchor_soft.clone();
+    let p = sigmoid(x.clone());
+    let bce =
+        -(t.clone() * log_sigmoid(x.clone()) + (t.clone().neg() + 1.0) * log_sigmoid(x.neg()));
+    let modulate = (t - p).abs().powi_scalar(2);
+    let cells = batch.anchor_mask.clone().sum().clamp_min(1.0);
+    let orientation = (modulate * bce).sum() / cells.clone();
+    let mask4: Tensor<4> = batch.anchor_mask.clone().unsqueeze_dim::<4>(3);
+    let d = (out.anchor_reg.clone() - batch.anchor_reg.clone()) * mask4;
+    let sl = smooth_l1(d);
+    let offset = sl.clone().narrow(3, 0, 3).sum() / (cells.clone() * 3.0);
+    let width = sl.narrow(3, 3, 1).sum() / cells;
+    let _ = b;
+    let total = angle_cls.clone() * w.angle_cls
+        + angle_reg.clone() * w.angle_reg
+        + orientation.clone() * w.orientation
+        + offset.clone() * w.offset
+        + width.clone() * w.width;
+    Losses {
+        total,
+        terms: [angle_cls, angle_reg, orientation, offset, width],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::patch::PatchParams;
+    use crate::tognet::dataset::RegionParams;
+    use crate::tognet::net::{StemKind, TogNetConfig, TogNetModel};
+    use crate::tognet::representation::LocalGrasp;
+    use burn::module::Module;
+    use burn::optim::{AdamWConfig, GradientsParams};
+    use nalgebra::{Point3, Vector3};
+
+    fn tiny_config() -> TogNetConfig {
+        TogNetConfig {
+            width: 8,
+            modality_width: 4,
+            stem: StemKind::Fast,
+            hidden: 32,
+            theta_embed: 8,
+            patch: PatchParams {
+                size: 32,
+                ..PatchParams::default()
+            },
+            ..TogNetConfig::default()
+        }
+    }
+
+    /// Two kinds of region: a bright one whose labels sit in θ bin 1 and a dark one in
+    /// bin 4. A few optimiser steps must lower the loss and separate them.
+    #[test]
+    fn a_few_steps_fit_a_toy_problem() {
+        let config = tiny_config();
+        let device = Device::flex().autodiff();
+        device.seed(7);
+        let mut model = TogNetModel::new(&config, &device).expect("model");
+        let mut shard = RegionShard::new(RegionParams {
+            patch: config.patch,
+            ..RegionParams::default()
+        });
+        let plane = 32 * 32;
+        let anchors = OrientationAnchors::default();
+        for i in 0..8 {
+            let bright = i % 2 == 0;
+            let v = if bright { 0.9 } else { 0.1 };
+            shard.data.extend(std::iter::repeat_n(v, 3 * plane));
+            shard.data.extend(std::iter::repeat_n(0.0, 3 * plane));
+            shard.valid.extend(std::iter::repeat_n(true, plane));
+            shard.centers.push(Point3::new(0.0, 0.0, 0.5));
+            shard.source.push((0, i));
+            let theta = if bright { -0.8 } else { 0.8 };
+            shard.labels.push(vec![RegionLabel {
+                grasp: LocalGrasp {
+                    offset: Vector3::new(0.005, 0.0, 0.0),
+                    theta,
+                    beta: 0.0,
+                    gamma: 0.0,
+                    width: 0.05,
+                },
+                score: 1.0,
+            }]);
+        }
+        let targets: Vec<HeadTargets> = shard
+            .labels
+            .iter()
+            .map(|l| HeadTargets::encode(l, &anchors))
+            .collect();
+        let idx: Vec<usize> = (0..8).collect();
+        let mut optim = AdamWConfig::new().init();
+        let w = LossWeights::default();
+        let mut first = None;
+        let mut last = 0.0;
+        for _ in 0..60 {
+            let batch = make_batch(&shard, &targets, &idx, &device);
+            let l = losses(&model.forward(batch.patches.clone()), &batch, &w);
+            let v: f32 = l.total.clone().into_scalar();
+            first.get_or_insert(v);
+            last = v;
+            let grads = GradientsParams::from_grads(l.total.backward(), &model);
+            model = optim.step(3e-3, model, grads);
+        }
+        let first = first.expect("ran");
+        assert!(last < 0.5 * first, "loss {first} -> {last}");
+        let eval = model.valid();
+        let batch = make_batch(&shard, &targets, &idx, &Device::flex());
+        let probs: Vec<f32> =
+            burn::tensor::activation::softmax(eval.forward(batch.patches).theta_logits, 1)
+                .try_into_vec_as::<f32>()
+                .expect("read");
+        let (b1, b4) = (1, 4);
+        assert!(probs[b1] > probs[b4], "bright region: {:?}", &probs[..6]);
+        assert!(
+            probs[6 + b4] > probs[6 + b1],
+            "dark region: {:?}",
+            &probs[6..12]
+        );
+    }
+}
