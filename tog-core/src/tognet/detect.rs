@@ -189,13 +189,35 @@ impl TogNetDetector {
             hi = hi.sup(c);
         }
         let m = self.config.context;
-        let scene = PointCloud::from_frame(frame);
-        let near: Vec<Point3<f64>> = scene
-            .points()
-            .iter()
-            .filter(|p| (0..3).all(|i| p[i] >= lo[i] - m && p[i] <= hi[i] + m))
-            .copied()
-            .collect();
+        // Every STRIDE-th pixel of the rectangle that can see the box (the centres'
+        // footprint grown by the margin at the box's nearest depth): at TOGNet's working
+        // distances that is ~2 mm between points, finer than the filter's 4 mm voxels.
+        const STRIDE: usize = 3;
+        let k = frame.intrinsics();
+        let (w, h) = frame.size();
+        let grow = m * k.fx.max(k.fy) / (lo.z - m).max(0.05);
+        let (mut u0, mut v0) = (f64::INFINITY, f64::INFINITY);
+        let (mut u1, mut v1) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+        for px in centres.iter().filter_map(|c| k.project(c)) {
+            (u0, v0) = (u0.min(px.x), v0.min(px.y));
+            (u1, v1) = (u1.max(px.x), v1.max(px.y));
+        }
+        let mut near = Vec::new();
+        if u0.is_finite() {
+            let span = |a: f64, b: f64, n: u32| {
+                let top = f64::from(n - 1);
+                (a.clamp(0.0, top) as u32)..=(b.clamp(0.0, top) as u32)
+            };
+            for v in span(v0 - grow, v1 + grow, h).step_by(STRIDE) {
+                for u in span(u0 - grow, u1 + grow, w).step_by(STRIDE) {
+                    if let Some(p) = frame.point_at(u, v)
+                        && (0..3).all(|i| p[i] >= lo[i] - m && p[i] <= hi[i] + m)
+                    {
+                        near.push(p);
+                    }
+                }
+            }
+        }
         let mut filter = CollisionFilter::new(&near, params)?;
         if let Some(plane) = fit_dominant_plane(&near, &PlaneParams::default()) {
             filter = filter.with_support(plane, &near);
