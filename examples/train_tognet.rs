@@ -267,7 +267,6 @@ fn main() -> Result<()> {
         )?;
     }
     let start = Instant::now();
-    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
     let mut order: Vec<usize> = (0..n).collect();
     let mut done = false;
     let mut last_val = f64::NAN;
@@ -277,7 +276,6 @@ fn main() -> Result<()> {
         let mut erng =
             ChaCha8Rng::seed_from_u64(args.seed ^ (epoch as u64).wrapping_mul(0x9e37_79b9));
         order.shuffle(&mut erng);
-        let _ = &mut rng;
         let bar = common::progress(steps_per_epoch as u64, "batches")?;
         let epoch_start = Instant::now();
         let mut sums = [0.0f64; 6];

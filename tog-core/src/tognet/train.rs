@@ -146,7 +146,6 @@ fn smooth_l1<const D: usize>(d: Tensor<D>) -> Tensor<D> {
 
 /// The paper's loss for `out` against `batch`.
 pub fn losses(out: &TogNetOutput, batch: &Batch, w: &LossWeights) -> Losses {
-    let [b, _] = batch.theta_dist.dims();
     let labelled = batch.theta_mask.clone().max_dim(1).sum().clamp_min(1.0);
     let angle_cls =
         -(log_softmax(out.theta_logits.clone(), 1) * batch.theta_dist.clone()).sum() / labelled;
@@ -168,7 +167,6 @@ pub fn losses(out: &TogNetOutput, batch: &Batch, w: &LossWeights) -> Losses {
     let sl = smooth_l1(d);
     let offset = sl.clone().narrow(3, 0, 3).sum() / (cells.clone() * 3.0);
     let width = sl.narrow(3, 3, 1).sum() / cells;
-    let _ = b;
     let total = angle_cls.clone() * w.angle_cls
         + angle_reg.clone() * w.angle_reg
         + orientation.clone() * w.orientation
