@@ -6,8 +6,8 @@
 //!     --val-data /path/to/graspnet --val-scenes 28,29
 //! ```
 //!
-//! - AdamW with a cosine learning-rate schedule over the budget (`--minutes`, or
-//!   `--epochs` when no time budget is given), seeded;
+//! - AdamW with a cosine learning-rate schedule over the budget (`--minutes`, `--steps`,
+//!   or `--epochs` when neither is given), seeded;
 //! - the (γ, β) anchors are refined from the training labels first and stored with the
 //!   weights;
 //! - every epoch: a resumable checkpoint in `<out>.ckpt/` (`--resume` continues from it),
@@ -52,6 +52,10 @@ struct Args {
     /// Time budget, minutes (the cosine schedule spans it).
     #[arg(long)]
     minutes: Option<f64>,
+    /// Step budget (the cosine schedule spans it): unlike `--minutes` it does not depend
+    /// on the machine's load, so runs that are compared (the ablations) get the same one.
+    #[arg(long, conflicts_with = "minutes")]
+    steps: Option<usize>,
     /// At most this many epochs (the schedule spans them when no time budget is given).
     #[arg(long, default_value_t = 1000)]
     epochs: usize,
@@ -209,6 +213,7 @@ fn main() -> Result<()> {
                 use_xy: !args.no_xy,
                 anchors,
                 patch: shard.params.patch,
+                max_offset: shard.params.radius,
                 ..TogNetConfig::default()
             }
         }
@@ -216,7 +221,7 @@ fn main() -> Result<()> {
     let targets: Vec<HeadTargets> = shard
         .labels
         .iter()
-        .map(|l| HeadTargets::encode(l, &config.anchors))
+        .map(|l| HeadTargets::encode(l, &config.anchors, config.max_offset))
         .collect();
     let labelled = targets
         .iter()
@@ -248,7 +253,7 @@ fn main() -> Result<()> {
     }
     eprintln!("{} parameters", model.num_params());
     let steps_per_epoch = n / args.batch;
-    let total_steps = args.epochs * steps_per_epoch;
+    let total_steps = args.steps.unwrap_or(args.epochs * steps_per_epoch);
     let budget_s = args.minutes.map(|m| m * 60.0);
     let weights = LossWeights::default();
 

@@ -3,8 +3,12 @@
 //! - `detect_per_target`: the whole `GraspDetector::detect` on a 1280 × 720 frame, 16
 //!   region centres: patch cropping, one batched forward pass, decoding, NMS and the
 //!   collision filter against the scene around the target;
-//! - `forward_16_patches` / `forward_1_patch`: the network alone, so the per-patch cost at
+//! - `forward_16_patches` / `forward_1_patch`: the network alone (the default CPU path:
+//!   BatchNorm folded, im2col + one matrix product per layer), so the per-patch cost at
 //!   batch 16 is `forward_16_patches / 16`;
+//! - `forward_16_patches_burn`: the same forward pass through burn's graph (flex), the
+//!   path training and GPUs use;
+//! - `region_centres`: the 16 centres from the target mask (cloud + farthest points);
 //! - `crop_16_patches`: the patch cropping alone.
 //!
 //! `cargo bench -p tog-core --bench tognet --features conformance`
@@ -44,6 +48,16 @@ fn tognet(c: &mut Criterion) {
     });
     g.bench_function("forward_16_patches", |b| {
         b.iter(|| net.infer(&patches16).expect("infer"))
+    });
+    g.bench_function("forward_16_patches_burn", |b| {
+        b.iter(|| net.infer_burn(&patches16).expect("infer"))
+    });
+    g.bench_function("region_centres", |b| {
+        b.iter(|| {
+            detector
+                .region_centres(&scene.frame, target)
+                .expect("centres")
+        })
     });
     g.bench_function("forward_1_patch", |b| {
         b.iter(|| net.infer(&patches1).expect("infer"))

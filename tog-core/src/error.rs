@@ -184,6 +184,39 @@ pub enum Error {
         reason: String,
     },
 
+    /// A gesture cue, but no usable pointing hand in the frame.
+    #[error("no pointing hand found: {reason}")]
+    NoHand {
+        /// What was missing (no palm detected, landmarks below the presence threshold,
+        /// no depth under the index finger, ...) and what to do.
+        reason: String,
+    },
+
+    /// A pointing (or gaze) ray that meets no object of the scene.
+    #[error("the ray hits nothing: {reason}")]
+    RayMiss {
+        /// Why, and what to do.
+        reason: String,
+    },
+
+    /// A language instruction that names nothing present in the frame.
+    #[error("cannot ground \"{instruction}\": {reason}")]
+    NotGrounded {
+        /// The instruction as given.
+        instruction: String,
+        /// What was not understood or not found.
+        reason: String,
+    },
+
+    /// A cue that fits several objects about equally well.
+    #[error("\"{cue}\" is ambiguous: {} fit about equally well ({}); add a colour, a position or a click", candidates.len(), candidates.join(", "))]
+    Ambiguous {
+        /// The cue as given.
+        cue: String,
+        /// The candidates, best first, each described ("the red box on the left, score 0.82").
+        candidates: Vec<String>,
+    },
+
     /// A model or external backend failed.
     #[error("backend `{name}` failed: {source}")]
     Backend {

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::centers::{CenterParams, graspable_heatmap, sample_centers};
 use super::representation::{
-    ANCHORS_PER_AXIS, LocalGrasp, MAX_OFFSET, OrientationAnchors, THETA_BINS, encode, theta_to_bin,
+    ANCHORS_PER_AXIS, LocalGrasp, OrientationAnchors, THETA_BINS, encode, theta_to_bin,
 };
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
@@ -114,16 +114,16 @@ impl RegionLabel {
 }
 
 /// The labels (already at [`GRASP_DEPTH`]) whose grasp point is within `radius` of
-/// `center`, in the region frame. Labels that have no representation (approach towards
-/// the camera) are skipped.
+/// `center`, in the region frame (so every offset is within ±`radius` per axis, the
+/// network's largest offset). Labels that have no representation (approach towards the
+/// camera) are skipped.
 pub fn region_labels(labels: &[Grasp], center: &Point3<f64>, radius: f64) -> Vec<RegionLabel> {
     let r2 = radius * radius;
-    let reach = radius.min(MAX_OFFSET * 3f64.sqrt());
     labels
         .iter()
-        .filter(|g| (g.translation - center.coords).norm_squared() <= r2.min(reach * reach))
+        .filter(|g| (g.translation - center.coords).norm_squared() <= r2)
         .filter_map(|g| {
-            encode(g, center).map(|grasp| RegionLabel {
+            encode(g, center, radius).map(|grasp| RegionLabel {
                 grasp,
                 score: g.score,
             })
@@ -204,8 +204,9 @@ impl HeadTargets {
     /// Cells of the orientation and position targets.
     pub const CELLS: usize = THETA_BINS * NUM_ANCHORS;
 
-    /// The targets of a region with `labels`, for the model's `anchors`.
-    pub fn encode(labels: &[RegionLabel], anchors: &OrientationAnchors) -> Self {
+    /// The targets of a region with `labels`, for the model's `anchors` and largest
+    /// offset `max_offset` (metres; the offsets are regressed as `Δt / max_offset`).
+    pub fn encode(labels: &[RegionLabel], anchors: &OrientationAnchors, max_offset: f64) -> Self {
         let mut t = Self {
             theta_dist: [0.0; THETA_BINS],
             theta_residual: [0.0; THETA_BINS],
@@ -243,7 +244,7 @@ impl HeadTargets {
             let cell = bin * NUM_ANCHORS + anchors.index_of(g.gamma, g.beta);
             if l.score > best_score[cell] {
                 best_score[cell] = l.score;
-                let o = g.offset / MAX_OFFSET;
+                let o = g.offset / max_offset;
                 let width = g.width.max(1e-3) / WIDTH_SCALE;
                 t.anchor_reg[cell * 4..cell * 4 + 4].copy_from_slice(&[
                     o.x as f32,
@@ -499,7 +500,7 @@ impl RegionShard {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tognet::representation::{bin_to_theta, rotation_of};
+    use crate::tognet::representation::{MAX_OFFSET, bin_to_theta, rotation_of};
     use approx::assert_relative_eq;
 
     fn label(offset: Vector3<f64>, theta: f64, beta: f64, gamma: f64, score: f64) -> RegionLabel {
@@ -555,7 +556,7 @@ mod tests {
         let (g, b) = anchors.angles(3 + 7 * 4).expect("anchor");
         let theta = bin_to_theta(2, 0.25);
         let l = label(Vector3::new(0.01, -0.005, 0.0), theta, b, g, 0.9);
-        let t = HeadTargets::encode(&[l], &anchors);
+        let t = HeadTargets::encode(&[l], &anchors, MAX_OFFSET);
         assert_eq!(t.theta_dist, [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]);
         assert_relative_eq!(t.theta_residual[2], 0.25, epsilon = 1e-5);
         let cell = 2 * NUM_ANCHORS + 3 + 7 * 4;
@@ -577,7 +578,7 @@ mod tests {
 
     #[test]
     fn no_labels_no_targets() {
-        let t = HeadTargets::encode(&[], &OrientationAnchors::default());
+        let t = HeadTargets::encode(&[], &OrientationAnchors::default(), MAX_OFFSET);
         assert!(t.theta_mask.iter().all(|&v| v == 0.0));
         assert!(t.anchor_soft.iter().all(|&v| v == 0.0));
     }

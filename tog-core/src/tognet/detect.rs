@@ -8,7 +8,8 @@ use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
 use super::dataset::{GRASP_DEPTH, NUM_ANCHORS, WIDTH_SCALE};
-use super::representation::{LocalGrasp, MAX_OFFSET, THETA_BINS, bin_to_theta, decode};
+use super::net::TogNetConfig;
+use super::representation::{LocalGrasp, THETA_BINS, bin_to_theta, decode};
 use super::weights::{RegionPredictions, TogNet};
 use crate::cloud::PointCloud;
 use crate::collision::{CollisionFilter, CollisionParams};
@@ -21,7 +22,6 @@ use crate::patch::crop_patches;
 use crate::plane::{PlaneParams, fit_dominant_plane};
 use crate::sampling::sample_region_centres;
 use crate::target::Target;
-use crate::tognet::representation::OrientationAnchors;
 
 /// Settings of [`TogNetDetector`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -60,11 +60,12 @@ impl Default for TogNetDetectorConfig {
 
 /// Decodes the best `per_region` (θ bin, anchor) cells of every region into camera-frame
 /// grasps (score = P(θ bin) · P(anchor | bin); depth [`GRASP_DEPTH`]; offsets clipped to
-/// ±2 cm, widths to `[0, max_width]`). Cells with `|γ| ≥ 60°` are dropped.
+/// ±`config.max_offset`, widths to `[0, max_width]`) with the `config`'s anchors. Cells
+/// with `|γ| ≥ 60°` are dropped.
 pub fn decode_regions(
     preds: &RegionPredictions,
     centers: &[Point3<f64>],
-    anchors: &OrientationAnchors,
+    config: &TogNetConfig,
     per_region: usize,
     max_width: f64,
 ) -> Result<GraspSet> {
@@ -92,14 +93,14 @@ pub fn decode_regions(
         scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
         for &(score, cell) in scored.iter().take(per_region) {
             let (bin, anchor) = (cell / NUM_ANCHORS, cell % NUM_ANCHORS);
-            let (gamma, beta) = anchors.angles(anchor).expect("anchor < 49");
+            let (gamma, beta) = config.anchors.angles(anchor).expect("anchor < 49");
             let residual = f64::from(preds.theta_residual[k * THETA_BINS + bin]).clamp(-0.5, 0.5);
             let reg = &preds.anchor_reg[(k * cells + cell) * 4..(k * cells + cell) * 4 + 4];
             let local = LocalGrasp {
                 offset: nalgebra::Vector3::new(
-                    f64::from(reg[0]).clamp(-1.0, 1.0) * MAX_OFFSET,
-                    f64::from(reg[1]).clamp(-1.0, 1.0) * MAX_OFFSET,
-                    f64::from(reg[2]).clamp(-1.0, 1.0) * MAX_OFFSET,
+                    f64::from(reg[0]).clamp(-1.0, 1.0) * config.max_offset,
+                    f64::from(reg[1]).clamp(-1.0, 1.0) * config.max_offset,
+                    f64::from(reg[2]).clamp(-1.0, 1.0) * config.max_offset,
                 ),
                 theta: bin_to_theta(bin, residual),
                 beta,
@@ -107,7 +108,7 @@ pub fn decode_regions(
                 width: (WIDTH_SCALE * f64::from(reg[3]).clamp(-10.0, 10.0).exp())
                     .clamp(0.0, max_width),
             };
-            if let Some(g) = decode(&local, c, GRASP_DEPTH, score) {
+            if let Some(g) = decode(&local, c, GRASP_DEPTH, score, config.max_offset) {
                 out.push(g);
             }
         }
@@ -247,7 +248,7 @@ impl GraspDetector for TogNetDetector {
         let mut grasps = decode_regions(
             &preds,
             &centres,
-            &self.net.config().anchors,
+            self.net.config(),
             self.config.per_region,
             max_width,
         )?;

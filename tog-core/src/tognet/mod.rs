@@ -7,7 +7,8 @@
 //!
 //! With the `tognet` feature (on by default), on burn's pure-Rust CPU backend (`cuda`
 //! feature: NVIDIA GPUs):
-//! - [`net`]: the network; [`weights`]: checkpoints and batched inference;
+//! - [`net`]: the network; [`weights`]: checkpoints and batched inference (on the CPU
+//!   through a BatchNorm-folded im2col + gemm path, elsewhere through burn);
 //! - [`train`]: anchors, batches and the loss for a training loop;
 //! - [`detect`]: [`TogNetDetector`], TOGNet as a [`crate::GraspDetector`].
 
@@ -15,6 +16,8 @@ pub mod centers;
 pub mod dataset;
 pub mod representation;
 
+#[cfg(feature = "tognet")]
+mod cpu;
 #[cfg(feature = "tognet")]
 pub mod detect;
 #[cfg(feature = "tognet")]

@@ -27,8 +27,9 @@ use burn::prelude::{Device, Tensor, TensorData};
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
+use super::cpu::{CpuTogNet, Dense, FoldedBlock, FoldedConv};
 use super::dataset::NUM_ANCHORS;
-use super::representation::{OrientationAnchors, THETA_BINS};
+use super::representation::{MAX_OFFSET, OrientationAnchors, THETA_BINS};
 use crate::error::{Error, Result};
 use crate::patch::{PATCH_CHANNELS, PatchParams};
 
@@ -66,6 +67,15 @@ pub struct TogNetConfig {
     pub anchors: OrientationAnchors,
     /// The patch geometry the network was trained on.
     pub patch: PatchParams,
+    /// Largest grasp offset from the region centre per axis, metres: the region-focal
+    /// radius r of the training data (2 cm in the paper; its Table 2 ablation is 4 cm).
+    /// The offsets are regressed as `Δt / max_offset`.
+    #[serde(default = "default_max_offset")]
+    pub max_offset: f64,
+}
+
+fn default_max_offset() -> f64 {
+    MAX_OFFSET
 }
 
 impl Default for TogNetConfig {
@@ -80,6 +90,7 @@ impl Default for TogNetConfig {
             theta_embed: 32,
             anchors: OrientationAnchors::default(),
             patch: PatchParams::default(),
+            max_offset: MAX_OFFSET,
         }
     }
 }
@@ -107,6 +118,15 @@ impl TogNetConfig {
                 "tognet config",
                 format!(
                     "width, modality_width, hidden and theta_embed must be > 0 and the patch at least 16 px, got {self:?}"
+                ),
+            ));
+        }
+        if !(self.max_offset > 0.0 && self.max_offset.is_finite()) {
+            return Err(Error::invalid_argument(
+                "tognet config",
+                format!(
+                    "max_offset must be a positive number of metres (the region radius, 0.02 in the paper), got {}",
+                    self.max_offset
                 ),
             ));
         }
@@ -414,5 +434,108 @@ impl TogNetModel {
     /// Number of learned parameters (BatchNorm running statistics included).
     pub fn parameter_count(&self) -> usize {
         self.num_params()
+    }
+}
+
+fn host(t: Tensor<1>) -> Vec<f32> {
+    t.into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("a converted f32 tensor reads back as f32")
+}
+
+fn padding_of(conv: &Conv2d) -> usize {
+    match conv.padding {
+        PaddingConfig2d::Explicit(p, ..) => p,
+        PaddingConfig2d::Valid => 0,
+        PaddingConfig2d::Same => conv.kernel_size[0] / 2,
+    }
+}
+
+/// `conv` followed by `bn` (inference statistics) as one biased convolution.
+fn fold(conv: &Conv2d, bn: &BatchNorm) -> FoldedConv {
+    let [o, c, k, _] = conv.weight.val().dims();
+    let w = host(conv.weight.val().reshape([o * c * k * k]));
+    let gamma = host(bn.gamma.val());
+    let beta = host(bn.beta.val());
+    let mean = host(bn.running_mean.value());
+    let var = host(bn.running_var.value());
+    let bias = conv.bias.as_ref().map(|b| host(b.val()));
+    let row = c * k * k;
+    let mut wf = vec![0.0f32; w.len()];
+    let mut bf = vec![0.0f32; o];
+    for i in 0..o {
+        let scale = f64::from(gamma[i]) / (f64::from(var[i]) + bn.epsilon).sqrt();
+        for j in 0..row {
+            wf[i * row + j] = (f64::from(w[i * row + j]) * scale) as f32;
+        }
+        let b0 = bias.as_ref().map_or(0.0, |b| f64::from(b[i]));
+        bf[i] = (f64::from(beta[i]) + (b0 - f64::from(mean[i])) * scale) as f32;
+    }
+    FoldedConv {
+        w: wf,
+        b: bf,
+        out_ch: o,
+        in_ch: c,
+        k,
+        stride: conv.stride[0],
+        pad: padding_of(conv),
+    }
+}
+
+fn dense(l: &Linear) -> Dense {
+    let [d_in, d_out] = l.weight.val().dims();
+    Dense {
+        w: host(l.weight.val().reshape([d_in * d_out])),
+        b: l.bias
+            .as_ref()
+            .map_or_else(|| vec![0.0; d_out], |b| host(b.val())),
+        d_in,
+        d_out,
+    }
+}
+
+impl TogNetModel {
+    /// The network with its BatchNorms folded, for the CPU inference path
+    /// ([`super::cpu`]).
+    pub(crate) fn fold_for_cpu(&self) -> CpuTogNet {
+        let mut branches = Vec::with_capacity(3);
+        if let Some(rgb) = &self.stem.rgb {
+            branches.push((vec![0, 1, 2], fold(&rgb.conv, &rgb.bn)));
+        }
+        branches.push((vec![5], fold(&self.stem.depth.conv, &self.stem.depth.bn)));
+        if let Some(xy) = &self.stem.xy {
+            branches.push((vec![3, 4], fold(&xy.conv, &xy.bn)));
+        }
+        let blocks = self
+            .layer1
+            .iter()
+            .chain(&self.layer2)
+            .chain(&self.layer3)
+            .chain(&self.layer4)
+            .map(|b| FoldedBlock {
+                conv1: fold(&b.conv1, &b.bn1),
+                conv2: fold(&b.conv2, &b.bn2),
+                downsample: b.downsample.as_ref().map(|d| fold(&d.conv, &d.bn)),
+            })
+            .collect();
+        let embed = dense(&self.theta_embed);
+        let mut theta_features = Vec::with_capacity(THETA_BINS * embed.d_out);
+        for t in 0..THETA_BINS {
+            for j in 0..embed.d_out {
+                theta_features.push((embed.w[t * embed.d_out + j] + embed.b[j]).max(0.0));
+            }
+        }
+        CpuTogNet {
+            branches,
+            fuse: fold(&self.stem.fuse.conv, &self.stem.fuse.bn),
+            blocks,
+            coarse: dense(&self.coarse),
+            angle: dense(&self.angle),
+            theta_features,
+            theta_bins: THETA_BINS,
+            orientation: [dense(&self.orientation.fc1), dense(&self.orientation.fc2)],
+            position: [dense(&self.position.fc1), dense(&self.position.fc2)],
+        }
     }
 }

@@ -30,7 +30,9 @@ use crate::grasp::Grasp;
 pub const THETA_BINS: usize = 6;
 /// Anchors per orientation angle (γ and β).
 pub const ANCHORS_PER_AXIS: usize = 7;
-/// Largest position offset from the region centre per axis, metres.
+/// Default largest position offset from the region centre per axis, metres: the
+/// paper's region-focal radius r = 2 cm. A model trained on another radius stores its
+/// own in [`super::TogNetConfig::max_offset`].
 pub const MAX_OFFSET: f64 = 0.02;
 /// Decoded grasps with `|γ|` at or above this are dropped, radians (60°).
 pub const MAX_GAMMA: f64 = PI / 3.0;
@@ -38,7 +40,8 @@ pub const MAX_GAMMA: f64 = PI / 3.0;
 /// One grasp relative to a region centre.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LocalGrasp {
-    /// Grasp point minus region centre, camera axes, metres (each in ±[`MAX_OFFSET`]).
+    /// Grasp point minus region centre, camera axes, metres (each within the region's
+    /// largest offset, [`MAX_OFFSET`] by default).
     pub offset: Vector3<f64>,
     /// In-plane angle of the closing direction, radians in `[−π/2, π/2)`.
     pub theta: f64,
@@ -72,11 +75,11 @@ fn wrap_half(theta: f64) -> f64 {
 }
 
 /// The representation of `grasp` relative to `center` (camera frame), or `None` when
-/// the approach points towards the camera or the grasp point is more than
-/// [`MAX_OFFSET`] from the centre along an axis.
-pub fn encode(grasp: &Grasp, center: &Point3<f64>) -> Option<LocalGrasp> {
+/// the approach points towards the camera or the grasp point is more than `max_offset`
+/// (metres, [`MAX_OFFSET`] in the paper) from the centre along an axis.
+pub fn encode(grasp: &Grasp, center: &Point3<f64>, max_offset: f64) -> Option<LocalGrasp> {
     let offset = grasp.translation - center.coords;
-    if offset.iter().any(|v| v.abs() > MAX_OFFSET) {
+    if offset.iter().any(|v| v.abs() > max_offset) {
         return None;
     }
     let r = grasp.rotation;
@@ -106,12 +109,18 @@ pub fn encode(grasp: &Grasp, center: &Point3<f64>) -> Option<LocalGrasp> {
 }
 
 /// The camera-frame grasp of `local` at `center` with graspnet `depth`, the offset
-/// clipped to ±[`MAX_OFFSET`]; `None` when `|γ| ≥ 60°`.
-pub fn decode(local: &LocalGrasp, center: &Point3<f64>, depth: f64, score: f64) -> Option<Grasp> {
+/// clipped to ±`max_offset`; `None` when `|γ| ≥ 60°`.
+pub fn decode(
+    local: &LocalGrasp,
+    center: &Point3<f64>,
+    depth: f64,
+    score: f64,
+    max_offset: f64,
+) -> Option<Grasp> {
     if local.gamma.abs() >= MAX_GAMMA {
         return None;
     }
-    let offset = local.offset.map(|v| v.clamp(-MAX_OFFSET, MAX_OFFSET));
+    let offset = local.offset.map(|v| v.clamp(-max_offset, max_offset));
     Some(Grasp {
         score,
         width: local.width,
@@ -251,10 +260,10 @@ mod tests {
         ) {
             let center = Point3::new(0.05, -0.02, 0.6);
             let local = LocalGrasp { offset: Vector3::from(off), theta, beta, gamma, width: 0.05 };
-            let g = decode(&local, &center, 0.02, 0.5).expect("|γ| < 60°");
+            let g = decode(&local, &center, 0.02, 0.5, MAX_OFFSET).expect("|γ| < 60°");
             prop_assert!((g.rotation.transpose() * g.rotation - Matrix3::identity()).amax() < 1e-12);
             prop_assert!((g.rotation.determinant() - 1.0).abs() < 1e-12);
-            let back = encode(&g, &center).expect("approach into the scene");
+            let back = encode(&g, &center, MAX_OFFSET).expect("approach into the scene");
             prop_assert!((back.theta - theta).abs() < 1e-9, "{back:?}");
             prop_assert!((back.beta - beta).abs() < 1e-9, "{back:?}");
             prop_assert!((back.gamma - gamma).abs() < 1e-9, "{back:?}");
@@ -270,7 +279,7 @@ mod tests {
             let r = r.matrix().into_owned();
             let center = Point3::new(0.0, 0.0, 0.5);
             let g = grasp(r, center.coords);
-            match encode(&g, &center) {
+            match encode(&g, &center, MAX_OFFSET) {
                 None => prop_assert!(r[(2, 0)] < 0.0),
                 Some(l) => {
                     prop_assert!((-FRAC_PI_2..FRAC_PI_2).contains(&l.theta));
@@ -297,12 +306,18 @@ mod tests {
         let l = encode(
             &grasp(r, Vector3::new(0.0, 0.0, 0.5)),
             &Point3::new(0.0, 0.0, 0.5),
+            MAX_OFFSET,
         )
         .expect("representable");
         assert!(l.theta.abs() < 1e-12 && l.beta.abs() < 1e-12 && l.gamma.abs() < 1e-12);
         // the flipped grasp (closing along −x) is the same grasp, θ stays in range
         let flipped = r * Rotation3::from_axis_angle(&Vector3::x_axis(), PI).matrix();
-        let l2 = encode(&grasp(flipped, Vector3::zeros()), &Point3::origin()).expect("ok");
+        let l2 = encode(
+            &grasp(flipped, Vector3::zeros()),
+            &Point3::origin(),
+            MAX_OFFSET,
+        )
+        .expect("ok");
         assert!(l2.theta.abs() < 1e-12, "{l2:?}");
     }
 
@@ -311,10 +326,12 @@ mod tests {
         let c = Point3::new(0.0, 0.0, 0.5);
         // approach towards the camera
         let towards = rotation_of(0.0, PI, 0.0);
-        assert!(encode(&grasp(towards, c.coords), &c).is_none());
+        assert!(encode(&grasp(towards, c.coords), &c, MAX_OFFSET).is_none());
         // 3 cm from the centre
         let far = grasp(base_frame(0.3), c.coords + Vector3::new(0.03, 0.0, 0.0));
-        assert!(encode(&far, &c).is_none());
+        assert!(encode(&far, &c, MAX_OFFSET).is_none());
+        // ... but inside a 4 cm region
+        assert!(encode(&far, &c, 0.04).is_some());
         // |γ| ≥ 60° is dropped on decoding, offsets are clipped
         let mut l = LocalGrasp {
             offset: Vector3::new(0.05, 0.0, 0.0),
@@ -323,10 +340,12 @@ mod tests {
             gamma: 1.1,
             width: 0.04,
         };
-        assert!(decode(&l, &c, 0.02, 1.0).is_none());
+        assert!(decode(&l, &c, 0.02, 1.0, MAX_OFFSET).is_none());
         l.gamma = 0.2;
-        let g = decode(&l, &c, 0.02, 1.0).expect("kept");
+        let g = decode(&l, &c, 0.02, 1.0, MAX_OFFSET).expect("kept");
         assert!((g.translation.x - 0.02).abs() < 1e-15);
+        let g = decode(&l, &c, 0.02, 1.0, 0.04).expect("kept");
+        assert!((g.translation.x - 0.04).abs() < 1e-15);
     }
 
     #[test]

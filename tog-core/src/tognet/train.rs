@@ -241,7 +241,7 @@ mod tests {
         let targets: Vec<HeadTargets> = shard
             .labels
             .iter()
-            .map(|l| HeadTargets::encode(l, &anchors))
+            .map(|l| HeadTargets::encode(l, &anchors, crate::tognet::representation::MAX_OFFSET))
             .collect();
         let idx: Vec<usize> = (0..8).collect();
         let mut optim = AdamWConfig::new().init();

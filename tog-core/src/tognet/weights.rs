@@ -11,12 +11,14 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
+use std::sync::Arc;
 
 use burn::module::Module;
 use burn::prelude::{Device, Tensor, TensorData};
 use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use serde::Deserialize;
 
+use super::cpu::CpuTogNet;
 use super::net::{TogNetConfig, TogNetModel};
 use crate::error::{Error, Result};
 use crate::patch::{PATCH_CHANNELS, PatchBatch};
@@ -164,6 +166,9 @@ pub struct TogNet {
     model: TogNetModel,
     config: TogNetConfig,
     device: Device,
+    /// The folded CPU path ([`super::cpu`]), present while the network is on burn's CPU
+    /// device.
+    cpu: Option<Arc<CpuTogNet>>,
 }
 
 /// The network's outputs for K patches, on the host.
@@ -181,6 +186,18 @@ pub struct RegionPredictions {
     pub anchor_reg: Vec<f32>,
 }
 
+impl RegionPredictions {
+    fn empty() -> Self {
+        Self {
+            len: 0,
+            theta_prob: Vec::new(),
+            theta_residual: Vec::new(),
+            anchor_prob: Vec::new(),
+            anchor_reg: Vec::new(),
+        }
+    }
+}
+
 impl TogNet {
     /// Wraps a trained network (any device; it is switched to evaluation mode).
     pub fn new(model: &TogNetModel, config: TogNetConfig) -> Self {
@@ -190,11 +207,17 @@ impl TogNet {
             .into_iter()
             .next()
             .unwrap_or_else(Device::flex);
+        let cpu = Self::cpu_path(&model, &device);
         Self {
             model,
             config,
             device,
+            cpu,
         }
+    }
+
+    fn cpu_path(model: &TogNetModel, device: &Device) -> Option<Arc<CpuTogNet>> {
+        (*device == Device::flex()).then(|| Arc::new(model.fold_for_cpu()))
     }
 
     /// A freshly initialised (untrained) network, for tests and as a training start.
@@ -320,13 +343,21 @@ impl TogNet {
     /// Moves the network to `device` (e.g. `Device::cuda(0)` with the `cuda` feature).
     pub fn to_device(mut self, device: Device) -> Self {
         self.model = self.model.to_device(&device);
+        self.cpu = Self::cpu_path(&self.model, &device);
         self.device = device;
         self
     }
 
-    /// One batched forward pass over `patches`.
+    /// One batched forward pass over `patches`: on burn's CPU device through the folded
+    /// im2col + gemm path ([`super::cpu`]), on any other device through burn.
     pub fn infer(&self, patches: &PatchBatch) -> Result<RegionPredictions> {
-        let k = patches.len();
+        match &self.cpu {
+            Some(cpu) => self.infer_cpu(cpu, patches),
+            None => self.infer_burn(patches),
+        }
+    }
+
+    fn check_patches(&self, patches: &PatchBatch) -> Result<()> {
         let s = patches.params.size;
         if s != self.config.patch.size {
             return Err(Error::invalid_argument(
@@ -337,14 +368,56 @@ impl TogNet {
                 ),
             ));
         }
+        let want = patches.len() * PATCH_CHANNELS * s * s;
+        if patches.data.len() != want {
+            return Err(Error::invalid_argument(
+                "patches",
+                format!(
+                    "{} patches of {s} px need {want} values, the batch holds {}",
+                    patches.len(),
+                    patches.data.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn infer_cpu(&self, cpu: &CpuTogNet, patches: &PatchBatch) -> Result<RegionPredictions> {
+        self.check_patches(patches)?;
+        let k = patches.len();
         if k == 0 {
-            return Ok(RegionPredictions {
-                len: 0,
-                theta_prob: Vec::new(),
-                theta_residual: Vec::new(),
-                anchor_prob: Vec::new(),
-                anchor_reg: Vec::new(),
-            });
+            return Ok(RegionPredictions::empty());
+        }
+        let s = patches.params.size;
+        let out = cpu.forward(&patches.data, k, PATCH_CHANNELS, s);
+        let mut theta_prob = out.theta_logits;
+        for row in theta_prob.chunks_mut(THETA_BINS) {
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            row.iter_mut().for_each(|v| *v = (*v - max).exp());
+            let sum: f32 = row.iter().sum();
+            row.iter_mut().for_each(|v| *v /= sum);
+        }
+        let mut anchor_prob = out.anchor_logits;
+        anchor_prob
+            .iter_mut()
+            .for_each(|v| *v = 1.0 / (1.0 + (-*v).exp()));
+        Ok(RegionPredictions {
+            len: k,
+            theta_prob,
+            theta_residual: out.theta_residual,
+            anchor_prob,
+            anchor_reg: out.anchor_reg,
+        })
+    }
+
+    /// [`TogNet::infer`] through burn's graph on the network's device, whatever the
+    /// device (the reference the CPU path is tested against).
+    pub fn infer_burn(&self, patches: &PatchBatch) -> Result<RegionPredictions> {
+        self.check_patches(patches)?;
+        let k = patches.len();
+        let s = patches.params.size;
+        if k == 0 {
+            return Ok(RegionPredictions::empty());
         }
         let x = Tensor::<4>::from_data(
             TensorData::new(patches.data.clone(), [k, PATCH_CHANNELS, s, s]),
@@ -448,6 +521,75 @@ mod tests {
         out.extend(h);
         out.extend(data);
         out
+    }
+
+    fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f32::max)
+    }
+
+    /// The folded CPU path computes the same function as burn's graph.
+    fn assert_paths_agree(net: &TogNet, p: &PatchBatch, tol: f32) {
+        let fast = net.infer(p).expect("cpu path");
+        let reference = net.infer_burn(p).expect("burn path");
+        assert_eq!(fast.len, reference.len);
+        for (name, a, b) in [
+            ("theta_prob", &fast.theta_prob, &reference.theta_prob),
+            (
+                "theta_residual",
+                &fast.theta_residual,
+                &reference.theta_residual,
+            ),
+            ("anchor_prob", &fast.anchor_prob, &reference.anchor_prob),
+            ("anchor_reg", &fast.anchor_reg, &reference.anchor_reg),
+        ] {
+            let d = max_diff(a, b);
+            assert!(d <= tol, "{name}: max |cpu - burn| = {d:e} > {tol:e}");
+        }
+    }
+
+    #[test]
+    fn cpu_path_matches_burn_on_the_shipped_weights() {
+        let net = TogNet::pretrained().expect("embedded weights");
+        assert!(net.cpu.is_some(), "the flex device takes the CPU path");
+        let p = patches(5, net.config().patch.size);
+        assert_paths_agree(&net, &p, 1e-4);
+        // one patch and an empty batch
+        let one = patches(1, net.config().patch.size);
+        assert_paths_agree(&net, &one, 1e-4);
+        assert_eq!(net.infer(&patches(0, 64)).expect("empty").len, 0);
+    }
+
+    #[test]
+    fn cpu_path_matches_burn_for_every_stem_and_modality_set() {
+        for (stem, use_rgb, use_xy) in [
+            (StemKind::Fast, false, true),
+            (StemKind::Fast, true, false),
+            (StemKind::Rngnet, true, true),
+        ] {
+            let net = TogNet::untrained(TogNetConfig {
+                stem,
+                use_rgb,
+                use_xy,
+                ..tiny()
+            })
+            .expect("net");
+            assert_paths_agree(&net, &patches(3, 16), 1e-4);
+        }
+    }
+
+    #[test]
+    fn malformed_batches_are_errors() {
+        let net = TogNet::untrained(tiny()).expect("net");
+        let mut p = patches(2, 16);
+        p.data.pop();
+        let e = net.infer(&p).expect_err("short batch");
+        assert!(e.to_string().contains("need"), "{e}");
+        let e = net.infer(&patches(1, 32)).expect_err("wrong size");
+        assert!(e.to_string().contains("trained on 16 px"), "{e}");
     }
 
     #[test]
