@@ -15,11 +15,11 @@
 //! the edge of the search window.
 
 use serde::{Deserialize, Serialize};
-use tog_core::{Error, PlaneParams, PointCloud, Result, RgbdFrame, Target, fit_dominant_plane};
-use tog_guidance::segment::{SegmentParams, grow_surface, mask_of};
-use tog_guidance::{
-    Cue, CueKind, DEFAULT_REGION_CENTRES, Guidance, sample_region_centres, unsupported,
-};
+use tog_core::{Error, PlaneParams, PointCloud, Result, RgbdFrame, Target};
+use tog_guidance::segment::SegmentParams;
+use tog_guidance::{Cue, CueKind, DEFAULT_REGION_CENTRES, Guidance, unsupported};
+
+use crate::surface::{SurfaceTarget, support_plane};
 
 /// Configuration of [`ClickGuidance`] (TOML keys = field names; all optional).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -99,29 +99,21 @@ impl Guidance for ClickGuidance {
         let seed = cloud
             .index_at(pu, pv)
             .expect("point_near returns a pixel with depth, which the cloud holds");
-        let blocked: Option<Vec<bool>> = c
-            .exclude_support_plane
-            .then(|| fit_dominant_plane(cloud.points(), &c.plane))
-            .flatten()
-            .map(|plane| {
-                cloud
-                    .points()
-                    .iter()
-                    .map(|p| plane.signed_distance(p) < c.plane.threshold)
-                    .collect()
-            })
-            .filter(|b: &Vec<bool>| !b[seed]);
-        let segment = grow_surface(&cloud, seed, &c.segment, blocked.as_deref());
-        let near: Vec<_> = segment
-            .iter()
-            .map(|&i| cloud.points()[i])
-            .filter(|p| (p - click).norm() <= c.seed_radius)
-            .collect();
-        let seeds = sample_region_centres(&near, c.num_seeds, Some(&click));
+        let hit = SurfaceTarget {
+            num_seeds: c.num_seeds,
+            seed_radius: c.seed_radius,
+            segment: &c.segment,
+            support_plane: support_plane(&cloud, c.exclude_support_plane.then_some(&c.plane)),
+        }
+        .locate(&cloud, seed, &click);
         let offset = ((f64::from(pu) - u).powi(2) + (f64::from(pv) - v).powi(2)).sqrt();
         let confidence = 1.0 - 0.5 * (offset / f64::from(c.search_radius_px.max(1))).min(1.0);
-        tracing::debug!(segment = segment.len(), seeds = seeds.len(), "click target");
-        Ok(Target::new(mask_of(&cloud, &segment), seeds)
+        tracing::debug!(
+            segment = hit.segment.len(),
+            seeds = hit.seeds.len(),
+            "click target"
+        );
+        Ok(Target::new(hit.mask, hit.seeds)
             .with_label(format!("click at ({u:.0}, {v:.0})"))
             .with_confidence(confidence))
     }

@@ -1,8 +1,17 @@
 #![doc = include_str!("../README.md")]
 
 pub mod click;
+pub mod hands;
+pub mod language;
+pub mod pointing;
+mod surface;
 
 pub use click::{ClickConfig, ClickGuidance};
+pub use hands::{FixedLandmarks, Hand, HandLandmarker, Roi};
+#[cfg(feature = "mediapipe")]
+pub use hands::{MediaPipeConfig, MediaPipeHands};
+pub use language::{LanguageConfig, LanguageGuidance};
+pub use pointing::{PointingConfig, PointingGuidance};
 
 use tog_core::registry::parse_config;
 use tog_guidance::GuidanceRegistry;

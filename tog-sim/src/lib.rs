@@ -11,6 +11,7 @@ pub mod dataset;
 pub mod eval;
 pub mod force_closure;
 pub mod ground_truth;
+pub mod hand;
 pub mod model_files;
 pub mod objects;
 pub mod render;
@@ -36,8 +37,9 @@ pub use eval::{
 pub use ground_truth::{
     GraspCheck, RestingReport, check_grasp, check_grasps, distance_to_object, resting_report,
 };
+pub use hand::{HandParams, HandPart, PointingHand};
 pub use objects::{ObjectModel, Split, library, model, models_of};
-pub use render::{RenderOutput, render};
+pub use render::{HAND_LABEL, RenderOutput, render, render_with_hand};
 pub use scene::{
     Primitive, SceneObject, SceneParams, TabletopScene, ViewParams, sample_camera_pose,
     visible_center,

@@ -6,6 +6,9 @@
 //! rayon. Objects carry a faint procedural texture fixed in their own frame (so it moves
 //! with them and differs between views), the table a checkerboard. The output is
 //! noise-free; [`crate::sensor::SensorModel`] adds a depth camera's noise.
+//!
+//! [`render_with_hand`] adds a [`PointingHand`]: its parts are shaded like objects, in
+//! plain skin colour, and labelled [`HAND_LABEL`].
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::bounding_volume::Aabb;
@@ -16,6 +19,7 @@ use rayon::prelude::*;
 use tog_core::geometry::{from_parry_vector, to_parry_point, to_parry_pose, to_parry_vector};
 use tog_core::{CameraIntrinsics, DepthImage, LabelImage, Result, RgbImage, RgbdFrame};
 
+use crate::hand::PointingHand;
 use crate::scene::{TABLE_COLOR, TabletopScene};
 
 /// What a render produces.
@@ -23,8 +27,23 @@ use crate::scene::{TABLE_COLOR, TabletopScene};
 pub struct RenderOutput {
     /// The RGB-D frame, with `camera_to_base` set to `T_table←camera`.
     pub frame: RgbdFrame,
-    /// Instance labels: object `id` shows as `id + 1`, table and background as 0.
+    /// Instance labels: object `id` shows as `id + 1`, table and background as 0, a
+    /// pointing hand as [`HAND_LABEL`].
     pub labels: LabelImage,
+}
+
+/// Label of a pointing hand's pixels: `u16::MAX`, never an object's (`id + 1` with
+/// `id < u16::MAX`). `labels.mask_of(HAND_LABEL - 1)` selects them.
+pub const HAND_LABEL: u16 = u16::MAX;
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Texture {
+    /// [`object_texture`], seeded by the label.
+    Object,
+    /// [`table_texture`].
+    Table,
+    /// None: the albedo as it is.
+    Plain,
 }
 
 struct Body {
@@ -32,7 +51,7 @@ struct Body {
     pose: parry3d_f64::math::Pose,
     color: [u8; 3],
     label: u16,
-    textured: bool,
+    texture: Texture,
 }
 
 /// Unit vector towards the light, table frame (from above, slightly in front).
@@ -43,11 +62,21 @@ const AMBIENT: f64 = 0.35;
 const MAX_RANGE: f64 = 5.0;
 
 /// Renders `scene` seen by a camera with `intrinsics` at `camera_pose` (`T_table←camera`).
-#[tracing::instrument(name = "render", skip_all, fields(w = intrinsics.width, h = intrinsics.height))]
 pub fn render(
     scene: &TabletopScene,
     intrinsics: &CameraIntrinsics,
     camera_pose: &Isometry3<f64>,
+) -> Result<RenderOutput> {
+    render_with_hand(scene, intrinsics, camera_pose, None)
+}
+
+/// Like [`render`], with a pointing `hand` in the scene (labelled [`HAND_LABEL`]).
+#[tracing::instrument(name = "render", skip_all, fields(w = intrinsics.width, h = intrinsics.height, hand = hand.is_some()))]
+pub fn render_with_hand(
+    scene: &TabletopScene,
+    intrinsics: &CameraIntrinsics,
+    camera_pose: &Isometry3<f64>,
+    hand: Option<&PointingHand>,
 ) -> Result<RenderOutput> {
     intrinsics.validate()?;
     let mut bodies: Vec<Body> = scene
@@ -60,17 +89,24 @@ pub fn render(
                 pose: to_parry_pose(&pose),
                 color: o.color,
                 label: o.id + 1,
-                textured: false,
+                texture: Texture::Object,
             }
         })
         .collect();
+    bodies.extend(hand.into_iter().flat_map(|h| &h.parts).map(|p| Body {
+        shape: p.shape.clone(),
+        pose: to_parry_pose(&p.pose),
+        color: p.color,
+        label: HAND_LABEL,
+        texture: Texture::Plain,
+    }));
     let (table, table_pose) = scene.table();
     bodies.push(Body {
         shape: SharedShape::new(table),
         pose: to_parry_pose(&table_pose),
         color: TABLE_COLOR,
         label: 0,
-        textured: true,
+        texture: Texture::Table,
     });
     let aabbs: Vec<Aabb> = bodies
         .iter()
@@ -106,13 +142,15 @@ pub fn render(
                             .map(|x| from_parry_vector(x.normal))
                             .unwrap_or_else(|| -(rot * dir_cam).normalize());
                         let p = from_parry_vector(ray.point_at(toi));
-                        let albedo = if b.textured {
-                            table_texture(b.color, &p)
-                        } else {
-                            let local = from_parry_vector(
-                                b.pose.inverse_transform_point(to_parry_vector(&p)),
-                            );
-                            object_texture(b.color, &local, b.label)
+                        let albedo = match b.texture {
+                            Texture::Table => table_texture(b.color, &p),
+                            Texture::Object => {
+                                let local = from_parry_vector(
+                                    b.pose.inverse_transform_point(to_parry_vector(&p)),
+                                );
+                                object_texture(b.color, &local, b.label)
+                            }
+                            Texture::Plain => b.color,
                         };
                         let shade = AMBIENT + (1.0 - AMBIENT) * normal.dot(&light).max(0.0);
                         rgb.extend(albedo.map(|c| (f64::from(c) * shade).round().min(255.0) as u8));
@@ -232,6 +270,63 @@ mod tests {
         let p = out.frame.point_at(320, 240).expect("hit");
         let q = cam.transform_point(&p);
         assert!((q.z - 0.05).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_hand_seen_from_above_has_the_right_depth_and_label() {
+        let scene = TabletopScene {
+            seed: 0,
+            objects: vec![],
+        };
+        let params = crate::hand::HandParams::default();
+        // level finger along +x, tip at (0.05, 0, 0.1)
+        let hand = PointingHand::pointing_at(
+            Point3::new(0.2, 0.0, 0.1),
+            Point3::new(0.05, 0.0, 0.1),
+            &params,
+        );
+        let k = CameraIntrinsics::d435_640x480();
+        let cam = tog_core::geometry::look_at(&Point3::new(0.0, 0.0, 0.6), &Point3::origin());
+        let out = render_with_hand(&scene, &k, &cam, Some(&hand)).expect("renders");
+        let pip = hand.keypoints[crate::hand::INDEX_PIP];
+        let q = k
+            .project(&cam.inverse_transform_point(&pip))
+            .expect("in front");
+        let (u, v) = k.pixel(q.x, q.y).expect("inside");
+        assert_eq!(out.labels.get(u, v), Some(HAND_LABEL));
+        // the top of the proximal phalanx' end ball (radius 9 mm) above the joint
+        let d = out.frame.depth().get(u, v).expect("hit");
+        assert!(
+            (f64::from(d) - (0.6 - 0.1 - 0.009)).abs() < 1e-3,
+            "depth {d}"
+        );
+        // skin, lit from above: reddish, brighter than the table's albedo
+        let [r, g, b] = out.frame.rgb().get(u, v).expect("inside");
+        assert!(r > g && g > b && r > 200, "colour {r} {g} {b}");
+        // hand pixels: a few thousand at 0.5 m
+        let n = out.labels.mask_of(HAND_LABEL - 1).count();
+        assert!((2000..60000).contains(&n), "{n} hand pixels");
+    }
+
+    #[test]
+    fn a_hand_out_of_view_changes_nothing() {
+        let scene = TabletopScene::generate(5, &SceneParams::default()).expect("valid");
+        let cam = sample_camera_pose(5, &ViewParams::default());
+        let k = CameraIntrinsics::d435_640x480()
+            .scaled(160, 120)
+            .expect("valid");
+        let far = PointingHand::pointing_at(
+            Point3::new(30.0, 0.0, 0.1),
+            Point3::new(29.0, 0.0, 0.1),
+            &crate::hand::HandParams::default(),
+        );
+        let a = render(&scene, &k, &cam).expect("renders");
+        for hand in [None, Some(&far)] {
+            let b = render_with_hand(&scene, &k, &cam, hand).expect("renders");
+            assert_eq!(a.frame.rgb(), b.frame.rgb());
+            assert_eq!(a.frame.depth(), b.frame.depth());
+            assert_eq!(a.labels, b.labels);
+        }
     }
 
     #[test]
