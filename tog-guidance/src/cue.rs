@@ -34,6 +34,9 @@ pub enum Cue {
     Mask(Mask),
     /// Anything else; the plugin downcasts it.
     Custom(Arc<dyn Any + Send + Sync>),
+    /// Several cues about the same target at once ("the red one" while pointing), for a
+    /// plugin that fuses them (`tog_plugins::FusionGuidance`).
+    Fused(Vec<Cue>),
 }
 
 /// The kind of a [`Cue`], for `accepts` and error messages.
@@ -52,17 +55,20 @@ pub enum CueKind {
     Mask,
     /// [`Cue::Custom`]
     Custom,
+    /// [`Cue::Fused`]
+    Fused,
 }
 
 impl CueKind {
     /// Every kind.
-    pub const ALL: [CueKind; 6] = [
+    pub const ALL: [CueKind; 7] = [
         CueKind::Text,
         CueKind::Pixel,
         CueKind::Ray,
         CueKind::Gesture,
         CueKind::Mask,
         CueKind::Custom,
+        CueKind::Fused,
     ];
 
     /// Lower-case name ("pixel").
@@ -74,6 +80,7 @@ impl CueKind {
             CueKind::Gesture => "gesture",
             CueKind::Mask => "mask",
             CueKind::Custom => "custom",
+            CueKind::Fused => "fused",
         }
     }
 }
@@ -94,6 +101,7 @@ impl Cue {
             Cue::Gesture => CueKind::Gesture,
             Cue::Mask(_) => CueKind::Mask,
             Cue::Custom(_) => CueKind::Custom,
+            Cue::Fused(_) => CueKind::Fused,
         }
     }
 
@@ -121,6 +129,7 @@ impl fmt::Debug for Cue {
             Cue::Gesture => f.write_str("Gesture"),
             Cue::Mask(m) => write!(f, "Mask({}x{}, {} px)", m.width(), m.height(), m.count()),
             Cue::Custom(_) => f.write_str("Custom(..)"),
+            Cue::Fused(cues) => f.debug_tuple("Fused").field(cues).finish(),
         }
     }
 }
@@ -138,5 +147,6 @@ pub fn representative_cues() -> Vec<Cue> {
         Cue::Gesture,
         Cue::Mask(Mask::empty(1, 1)),
         Cue::Custom(Arc::new(())),
+        Cue::Fused(vec![Cue::Text("the object".into()), Cue::Gesture]),
     ]
 }

@@ -23,7 +23,7 @@
 
 use std::sync::Arc;
 
-use tog_core::{Error, Result, RgbdFrame, Target};
+use tog_core::{Error, Mask, Result, RgbdFrame, Target};
 
 use crate::cue::{Cue, CueKind};
 
@@ -35,6 +35,45 @@ pub trait Guidance: Send + Sync {
     fn accepts(&self, cue: &Cue) -> bool;
     /// The target the cue designates in `frame`.
     fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target>;
+
+    /// How well each of `candidates` (the masks of the object instances of `frame`, from
+    /// whatever segmenter the caller chose) fits `cue`, each in `[0, 1]`: the soft
+    /// evidence a fusing plugin multiplies across cues ([`Cue::Fused`]).
+    ///
+    /// The default locates the target and scores each candidate by the fraction of its
+    /// pixels inside the target's mask, times the target's confidence. Plugins with
+    /// graded evidence (language scores, ray angles) override it so that a cue that is
+    /// ambiguous alone still ranks the candidates.
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[Mask],
+    ) -> Result<Vec<f64>> {
+        let target = self.locate(frame, cue)?;
+        candidates
+            .iter()
+            .map(|c| Ok(overlap(c, &target.mask)? * target.confidence))
+            .collect()
+    }
+}
+
+/// The fraction of `candidate`'s pixels that `mask` also selects (0 for an empty
+/// candidate); [`Error::SizeMismatch`] when the sizes differ.
+pub fn overlap(candidate: &Mask, mask: &Mask) -> Result<f64> {
+    if candidate.size() != mask.size() {
+        return Err(Error::SizeMismatch {
+            what: "candidate mask",
+            expected: mask.size(),
+            got: candidate.size(),
+        });
+    }
+    let n = candidate.count();
+    if n == 0 {
+        return Ok(0.0);
+    }
+    let both = candidate.pixels().filter(|&(u, v)| mask.get(u, v)).count();
+    Ok(both as f64 / n as f64)
 }
 
 /// The error a plugin returns for a cue it does not accept.
@@ -77,6 +116,14 @@ impl<T: Guidance + ?Sized> Guidance for &T {
     fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
         (**self).locate(frame, cue)
     }
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[Mask],
+    ) -> Result<Vec<f64>> {
+        (**self).score_candidates(frame, cue, candidates)
+    }
 }
 
 impl<T: Guidance + ?Sized> Guidance for Box<T> {
@@ -89,6 +136,14 @@ impl<T: Guidance + ?Sized> Guidance for Box<T> {
     fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
         (**self).locate(frame, cue)
     }
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[Mask],
+    ) -> Result<Vec<f64>> {
+        (**self).score_candidates(frame, cue, candidates)
+    }
 }
 
 impl<T: Guidance + ?Sized> Guidance for Arc<T> {
@@ -100,5 +155,13 @@ impl<T: Guidance + ?Sized> Guidance for Arc<T> {
     }
     fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
         (**self).locate(frame, cue)
+    }
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[Mask],
+    ) -> Result<Vec<f64>> {
+        (**self).score_candidates(frame, cue, candidates)
     }
 }

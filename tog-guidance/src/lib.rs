@@ -10,7 +10,7 @@ pub mod sampling;
 pub mod segment;
 
 pub use cue::{Cue, CueKind};
-pub use guidance::{Guidance, unsupported};
+pub use guidance::{Guidance, overlap, unsupported};
 pub use mask::{MaskConfig, MaskGuidance};
 pub use module::{GuidanceModule, GuidanceRegistry, builtin_registry};
 pub use sampling::{DEFAULT_REGION_CENTRES, farthest_point_indices, sample_region_centres};

@@ -13,7 +13,7 @@
 
 use serde::Deserialize;
 use tog_core::registry::{Registry, empty_config, parse_config};
-use tog_core::{Error, Result, RgbdFrame, Target};
+use tog_core::{Error, Mask, Result, RgbdFrame, Target};
 
 use crate::cue::{Cue, CueKind};
 use crate::guidance::Guidance;
@@ -101,8 +101,24 @@ impl Guidance for GuidanceModule {
 
     #[tracing::instrument(name = "guidance_locate", skip_all, fields(cue = %cue.kind()))]
     fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
+        self.dispatch(cue)?.locate(frame, cue)
+    }
+
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[Mask],
+    ) -> Result<Vec<f64>> {
+        self.dispatch(cue)?.score_candidates(frame, cue, candidates)
+    }
+}
+
+impl GuidanceModule {
+    /// The first plugin that accepts `cue`.
+    fn dispatch(&self, cue: &Cue) -> Result<&dyn Guidance> {
         match self.plugins.iter().find(|p| p.accepts(cue)) {
-            Some(p) => p.locate(frame, cue),
+            Some(p) => Ok(p.as_ref()),
             None => Err(Error::UnsupportedCue {
                 plugin: format!("guidance module [{}]", self.plugin_names().join(", ")),
                 cue: cue.kind().to_string(),

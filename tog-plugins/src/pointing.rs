@@ -7,9 +7,11 @@
 //!    The first hand whose presence is at least `min_presence` points; none is
 //!    [`Error::NoHand`].
 //! 2. **Ray**: the index finger's MCP, PIP, DIP and TIP landmarks are lifted to 3D with a
-//!    robust depth (the median of the valid readings in a `(2r+1)²` window around each),
-//!    a 3D line is fitted to them by SVD (faer), oriented from the knuckle to the tip and
-//!    started at the tip. A [`Cue::Ray`] skips steps 1–2.
+//!    robust depth (a low quantile, the lower quartile by default, of the valid readings
+//!    in a `(2r+1)²` window around each: the finger is in front of what lies behind its
+//!    silhouette), a 3D line is fitted to them by SVD (faer), oriented from the knuckle
+//!    to the tip and started at the tip. When the fit is poor (`max_fit_rms`) the
+//!    keypoint whose removal fits best is dropped: a reading that fell on the background. A [`Cue::Ray`] skips steps 1–2.
 //! 3. **Hit**: the scene points beyond the fingertip (`min_beyond_tip`), within the
 //!    widening tube `max_angle_deg` around the ray, not on the hand (farther than
 //!    `hand_clearance` from its lifted landmarks) and not on the support plane are the
@@ -37,8 +39,16 @@ use crate::surface::{SurfaceTarget, support_plane};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PointingConfig {
-    /// Depth of a landmark: median of the valid readings within this many pixels.
+    /// Depth of a landmark: a low quantile of the valid readings within this many
+    /// pixels ...
     pub depth_window_px: u32,
+    /// ... this quantile (0.5 = the median; lower prefers the nearer surface, the finger
+    /// in front of what is behind it, at the fingertip's silhouette edge).
+    pub depth_quantile: f64,
+    /// When the index finger's four lifted keypoints are farther than this from their
+    /// fitted line (RMS, metres), the one whose removal fits best is dropped (a keypoint
+    /// whose depth reading fell on the background).
+    pub max_fit_rms: f64,
     /// Hands below this landmark presence are ignored.
     pub min_presence: f64,
     /// Half-angle of the cone around the ray that counts as hit, degrees.
@@ -68,7 +78,9 @@ pub struct PointingConfig {
 impl Default for PointingConfig {
     fn default() -> Self {
         Self {
-            depth_window_px: 2,
+            depth_window_px: 3,
+            depth_quantile: 0.25,
+            max_fit_rms: 0.004,
             min_presence: 0.5,
             max_angle_deg: 10.0,
             min_beyond_tip: 0.03,
@@ -102,7 +114,10 @@ impl PointingConfig {
             && positive(self.hit_depth)
             && self.num_seeds > 0
             && positive(self.seed_radius)
-            && (0.0..=1.0).contains(&self.min_presence);
+            && (0.0..=1.0).contains(&self.min_presence)
+            && (0.0..=1.0).contains(&self.depth_quantile)
+            && self.max_fit_rms.is_finite()
+            && self.max_fit_rms >= 0.0;
         if ok {
             Ok(())
         } else {
@@ -142,6 +157,12 @@ pub struct RayHit {
 
 /// The depth at `(u, v)`: the median of the valid readings within `r` pixels, metres.
 pub fn robust_depth(frame: &RgbdFrame, px: &Point2<f64>, r: u32) -> Option<f64> {
+    depth_quantile(frame, px, r, 0.5)
+}
+
+/// The `q`-quantile (`[0, 1]`) of the valid depth readings within `r` pixels of
+/// `(u, v)`, metres; `None` when there is none or `px` is outside the image.
+pub fn depth_quantile(frame: &RgbdFrame, px: &Point2<f64>, r: u32, q: f64) -> Option<f64> {
     let (w, h) = frame.size();
     if !(px.x.is_finite() && px.y.is_finite()) {
         return None;
@@ -164,7 +185,8 @@ pub fn robust_depth(frame: &RgbdFrame, px: &Point2<f64>, r: u32) -> Option<f64> 
         return None;
     }
     values.sort_by(f32::total_cmp);
-    Some(f64::from(values[values.len() / 2]))
+    let k = ((values.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize;
+    Some(f64::from(values[k]))
 }
 
 /// The least-squares 3D line through `points` (at least 2): centroid and principal
@@ -266,7 +288,13 @@ impl PointingGuidance {
             })?;
         let k = frame.intrinsics();
         let lift = |px: &Point2<f64>| {
-            robust_depth(frame, px, self.config.depth_window_px).map(|z| k.deproject(px.x, px.y, z))
+            depth_quantile(
+                frame,
+                px,
+                self.config.depth_window_px,
+                self.config.depth_quantile,
+            )
+            .map(|z| k.deproject(px.x, px.y, z))
         };
         let finger: Vec<Point3<f64>> = INDEX_FINGER
             .iter()
@@ -281,9 +309,31 @@ impl PointingGuidance {
                 ),
             });
         }
-        let (centroid, direction, fit_rms) = fit_line(&finger).ok_or_else(|| Error::NoHand {
+        let degenerate = || Error::NoHand {
             reason: "the index finger's keypoints are degenerate (all at one point)".into(),
-        })?;
+        };
+        let (mut centroid, mut direction, mut fit_rms) =
+            fit_line(&finger).ok_or_else(degenerate)?;
+        let mut finger = finger;
+        if finger.len() == 4 && fit_rms > self.config.max_fit_rms {
+            // one keypoint's depth fell off the finger: drop the one whose removal fits best
+            let best = (0..4)
+                .filter_map(|drop| {
+                    let rest: Vec<Point3<f64>> =
+                        (0..4).filter(|&i| i != drop).map(|i| finger[i]).collect();
+                    fit_line(&rest).map(|fit| (fit, rest))
+                })
+                .min_by(|a, b| a.0.2.total_cmp(&b.0.2));
+            if let Some(((c, d, rms), rest)) = best {
+                tracing::debug!(
+                    before = fit_rms,
+                    after = rms,
+                    "dropped an index keypoint off the line"
+                );
+                (centroid, direction, fit_rms) = (c, d, rms);
+                finger = rest;
+            }
+        }
         let tip = finger[finger.len() - 1];
         let origin = centroid + direction.into_inner() * (tip - centroid).dot(&direction);
         let hand_points = hand.landmarks.iter().filter_map(lift).collect();
@@ -395,21 +445,14 @@ impl PointingGuidance {
     }
 }
 
-impl Guidance for PointingGuidance {
-    fn name(&self) -> &str {
-        "pointing"
-    }
-
-    fn accepts(&self, cue: &Cue) -> bool {
-        match cue.kind() {
-            CueKind::Ray => true,
-            CueKind::Gesture => self.landmarker.is_some(),
-            _ => false,
-        }
-    }
-
-    #[tracing::instrument(name = "pointing_locate", skip_all)]
-    fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
+impl PointingGuidance {
+    /// The ray of a cue this plugin accepts, with the lifted hand landmarks (none for a
+    /// given ray).
+    fn ray_of(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+    ) -> Result<(PointingRay, Vec<Point3<f64>>, &'static str)> {
         match cue {
             Cue::Ray { origin, direction } => {
                 if !origin
@@ -428,11 +471,11 @@ impl Guidance for PointingGuidance {
                     direction: *direction,
                     fit_rms: 0.0,
                 };
-                self.locate_ray(frame, &ray, &[], "ray")
+                Ok((ray, Vec::new(), "ray"))
             }
             Cue::Gesture if self.landmarker.is_some() => {
                 let (ray, hand) = self.ray_from_hand(frame)?;
-                self.locate_ray(frame, &ray, &hand, "pointing")
+                Ok((ray, hand, "pointing"))
             }
             _ => {
                 let accepted: &[CueKind] = if self.landmarker.is_some() {
@@ -443,5 +486,72 @@ impl Guidance for PointingGuidance {
                 Err(unsupported(self.name(), cue, accepted))
             }
         }
+    }
+}
+
+impl Guidance for PointingGuidance {
+    fn name(&self) -> &str {
+        "pointing"
+    }
+
+    fn accepts(&self, cue: &Cue) -> bool {
+        match cue.kind() {
+            CueKind::Ray => true,
+            CueKind::Gesture => self.landmarker.is_some(),
+            _ => false,
+        }
+    }
+
+    #[tracing::instrument(name = "pointing_locate", skip_all)]
+    fn locate(&self, frame: &RgbdFrame, cue: &Cue) -> Result<Target> {
+        let (ray, hand, what) = self.ray_of(frame, cue)?;
+        self.locate_ray(frame, &ray, &hand, what)
+    }
+
+    /// Each candidate scores `exp(−½ (θ / σ)²)` for the smallest angle θ between the ray
+    /// and the candidate's points beyond the fingertip (off the hand), σ half of
+    /// `max_angle_deg`; 0 for a candidate wholly behind the tip. Occlusion is not
+    /// considered: fused with other cues, an object just behind the first one along the
+    /// ray still scores.
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[tog_core::Mask],
+    ) -> Result<Vec<f64>> {
+        let (ray, hand, _) = self.ray_of(frame, cue)?;
+        let c = &self.config;
+        let sigma = c.max_angle_deg.to_radians() / 2.0;
+        let d = ray.direction.into_inner();
+        let clear2 = c.hand_clearance * c.hand_clearance;
+        candidates
+            .iter()
+            .map(|m| {
+                if m.size() != frame.size() {
+                    return Err(Error::SizeMismatch {
+                        what: "candidate mask",
+                        expected: frame.size(),
+                        got: m.size(),
+                    });
+                }
+                // a candidate without depth readings cannot be hit
+                let points = tog_guidance::sampling::masked_points(frame, m).unwrap_or_default();
+                let best = points
+                    .iter()
+                    .filter(|p| !hand.iter().any(|h| (*p - h).norm_squared() < clear2))
+                    .filter_map(|p| {
+                        let q = p - ray.origin;
+                        let t = q.dot(&d);
+                        (t >= c.min_beyond_tip && t <= c.max_range)
+                            .then(|| (t / q.norm().max(1e-12)).min(1.0).acos())
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                Ok(if best.is_finite() {
+                    (-0.5 * (best / sigma).powi(2)).exp()
+                } else {
+                    0.0
+                })
+            })
+            .collect()
     }
 }

@@ -238,7 +238,7 @@ pub fn ground(frame: &RgbdFrame, text: &str, cfg: &LanguageConfig) -> Result<Gro
         reason,
     };
     let instruction = Instruction::parse(text);
-    if instruction.is_empty() {
+    if instruction.is_empty() && !super::parse::has_generic_noun(text) {
         return Err(not_grounded(if instruction.unknown.is_empty() {
             "it names no object; say its colour, what it is or where it is (\"the red mug on the left\")".into()
         } else {
@@ -422,5 +422,30 @@ impl Guidance for LanguageGuidance {
             .expect("ground returns at least one candidate or an error");
         let confidence = (best.score * g.margin()).sqrt().clamp(0.0, 1.0);
         Ok(target_of(best, self.config.num_seeds, confidence, text))
+    }
+
+    /// Each candidate gets the score of the grounded instance it overlaps most, times the
+    /// fraction of it inside that instance: graded even when the instruction alone is
+    /// ambiguous ("the red one" with two red objects).
+    fn score_candidates(
+        &self,
+        frame: &RgbdFrame,
+        cue: &Cue,
+        candidates: &[Mask],
+    ) -> Result<Vec<f64>> {
+        let Cue::Text(text) = cue else {
+            return Err(unsupported(self.name(), cue, &[CueKind::Text]));
+        };
+        let g = self.ground(frame, text)?;
+        candidates
+            .iter()
+            .map(|m| {
+                let mut best = 0.0f64;
+                for c in &g.candidates {
+                    best = best.max(tog_guidance::overlap(m, &c.instance.mask)? * c.score);
+                }
+                Ok(best)
+            })
+            .collect()
     }
 }

@@ -64,7 +64,7 @@ pub struct Instance {
     pub pixel_centroid: Vector2<f64>,
     /// Mean 3D position, camera frame, metres.
     pub centroid: Point3<f64>,
-    /// Highest point above the table, metres.
+    /// Height of the top above the table (99th percentile of the points), metres.
     pub height: f64,
     /// Extents of the footprint along its principal axes (long, short), metres (2σ·2).
     pub footprint: (f64, f64),
@@ -79,28 +79,39 @@ pub struct ShapeFeatures {
     pub aspect: f64,
     /// Height ÷ long footprint extent.
     pub slenderness: f64,
-    /// Fraction of points within 5 mm of the top (a flat top is high).
+    /// Fraction of points within 4 mm of the top (a flat top facing the camera is high,
+    /// about 0.4 and more; a ball's cap about 0.2).
     pub flat_top: f64,
     /// How much lower the footprint's middle is than its rim, metres (a cavity > 0).
     pub cavity: f64,
     /// Fill of the footprint's bounding rectangle by the points seen from above
     /// (a box ≈ 1, a disc ≈ π/4, an L or T shape lower).
     pub fill: f64,
+    /// Area of the footprint's convex hull ÷ its bounding rectangle's (a box ≈ 1, a
+    /// disc π/4 ≈ 0.785; unlike `fill`, not lowered by the grid's edge cells).
+    pub hull_fill: f64,
 }
 
 impl ShapeFeatures {
     /// Soft likelihood of each shape class in `[0, 1]` (not normalised).
     pub fn likelihood(&self, class: ShapeClass) -> f64 {
         let gauss = |x: f64, mu: f64, sigma: f64| (-(x - mu).powi(2) / (2.0 * sigma * sigma)).exp();
-        let round = gauss(self.aspect, 1.0, 0.25);
+        let round = gauss(self.aspect, 1.0, 0.15);
         let concave = (self.cavity / 0.01).clamp(0.0, 1.0);
         let solid = 1.0 - concave;
+        // a flat top: smooth step of `flat_top` between 0.2 (a ball's cap) and 0.35
+        // (floored: one feature off under noise must not rule a class out)
+        let flat = ((self.flat_top - 0.2) / 0.15).clamp(0.05, 0.95);
+        // rectangular (1) against round (π/4) footprints
+        let rectangular = ((self.hull_fill - 0.785) / 0.15).clamp(0.05, 0.95);
         match class {
             ShapeClass::Box => {
-                solid * self.flat_top * gauss(self.fill, 1.0, 0.15) * gauss(self.aspect, 1.2, 0.8)
+                solid * flat * (0.1 + 0.9 * rectangular) * gauss(self.aspect, 1.2, 0.8)
             }
-            ShapeClass::Cylinder => solid * self.flat_top * round * gauss(self.fill, 0.8, 0.1),
-            ShapeClass::Sphere => solid * (1.0 - self.flat_top) * round,
+            // standing (a round flat top) or lying (an elongated footprint)
+            ShapeClass::Cylinder => (solid * flat * round * (1.0 - 0.9 * rectangular))
+                .max(0.5 * solid * (1.0 - gauss(self.aspect, 1.0, 0.8))),
+            ShapeClass::Sphere => solid * (1.0 - flat) * round * gauss(self.slenderness, 0.9, 0.3),
             ShapeClass::Elongated => solid * (1.0 - gauss(self.aspect, 1.0, 0.8)),
             ShapeClass::Concave => concave,
             ShapeClass::Irregular => solid * (1.0 - gauss(self.fill, 1.0, 0.25)).max(0.2),
@@ -197,7 +208,12 @@ fn describe(cloud: &PointCloud, plane: &Plane, members: &[usize], size: (u32, u3
     }
     let centroid = Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n);
     let heights: Vec<f64> = points.iter().map(|p| plane.signed_distance(p)).collect();
-    let height = heights.iter().copied().fold(0.0, f64::max);
+    // robust top: the 99th percentile, not the maximum (depth noise)
+    let height = {
+        let mut h = heights.clone();
+        h.sort_by(f64::total_cmp);
+        h[((h.len() as f64 * 0.99) as usize).min(h.len() - 1)].max(0.0)
+    };
     // footprint: the points projected on the plane, principal axes
     let (e1, e2) = plane_axes(plane);
     let flat: Vec<Vector2<f64>> = points
@@ -268,7 +284,12 @@ fn describe(cloud: &PointCloud, plane: &Plane, members: &[usize], size: (u32, u3
     } else {
         (rim_h - middle[middle.len() / 2]).max(0.0)
     };
-    let flat_top = heights.iter().filter(|&&h| h >= height - 0.005).count() as f64 / n;
+    let flat_top = heights.iter().filter(|&&h| h >= height - 0.004).count() as f64 / n;
+    let hull_fill = {
+        let step = (flat.len() / 3000).max(1);
+        let pts: Vec<Vector2<f64>> = flat.iter().step_by(step).copied().collect();
+        (hull_area(&pts) / (long * short)).clamp(0.0, 1.0)
+    };
     Instance {
         mask,
         colors,
@@ -282,7 +303,48 @@ fn describe(cloud: &PointCloud, plane: &Plane, members: &[usize], size: (u32, u3
             flat_top,
             cavity,
             fill,
+            hull_fill,
         },
         points,
     }
+}
+
+/// Area of the convex hull of `points` (Andrew's monotone chain).
+fn hull_area(points: &[Vector2<f64>]) -> f64 {
+    let mut p: Vec<Vector2<f64>> = points.to_vec();
+    p.sort_by(|a, b| a.x.total_cmp(&b.x).then(a.y.total_cmp(&b.y)));
+    p.dedup();
+    if p.len() < 3 {
+        return 0.0;
+    }
+    let cross = |o: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>| {
+        (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x)
+    };
+    let mut hull: Vec<Vector2<f64>> = Vec::with_capacity(2 * p.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &Vector2<f64>>> = if pass == 0 {
+            Box::new(p.iter())
+        } else {
+            Box::new(p.iter().rev())
+        };
+        for q in iter {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], q) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(*q);
+        }
+        hull.pop();
+    }
+    let n = hull.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % n]);
+            a.x * b.y - b.x * a.y
+        })
+        .sum::<f64>()
+        .abs()
+        / 2.0
 }

@@ -390,6 +390,14 @@ const GENERIC_NOUNS: &[&str] = &[
     "target",
 ];
 
+/// Whether `text` has a generic head noun ("the object", "that thing", "this one"): it
+/// names some object without describing it, so in a scene of one object it is grounded,
+/// and in a scene of several it is ambiguous rather than not understood.
+pub fn has_generic_noun(text: &str) -> bool {
+    text.split(|c: char| !c.is_alphanumeric())
+        .any(|w| GENERIC_NOUNS.contains(&w.to_lowercase().as_str()))
+}
+
 /// Words referring to the viewer: "nearest to me", "closest to the camera".
 const SELF_REFERENCES: &[&str] = &[
     "me", "you", "us", "camera", "robot", "viewer", "here", "myself", "yourself",
