@@ -9,7 +9,8 @@
 //!   Gaussian noise of σ = 3 px (`--landmark-sigma-px`), go to the pointing plugin through
 //!   `FixedLandmarks`;
 //! - **pointing-image**: the same renders go through MediaPipe Hands (the shipped lite
-//!   models, run in tract) and then the pointing plugin, end to end;
+//!   models, run in tract, `MediaPipeConfig::for_tabletop`: tiled palm detection and one
+//!   landmark refinement pass) and then the pointing plugin, end to end;
 //! - **language**: instructions from templates over colour ("the red one"), colour and
 //!   category ("the red mug"), category ("the mug", when only one is present), size
 //!   ("the tallest object") and spatial words ("the leftmost object", "the second object
@@ -437,7 +438,7 @@ fn main() -> Result<()> {
         None
     } else {
         Some(Arc::new(
-            MediaPipeHands::new(MediaPipeConfig::default())
+            MediaPipeHands::new(MediaPipeConfig::for_tabletop())
                 .context("loading the MediaPipe hand models (pass --no-mediapipe to skip)")?,
         ))
     };

@@ -36,16 +36,28 @@ pub enum LandmarkerChoice {
 }
 
 /// TOML configuration of the registry's `"pointing"` plugin.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PointingPluginConfig {
     /// `"mediapipe"` or `"none"` (rays only).
     pub landmarker: LandmarkerChoice,
-    /// MediaPipe's settings (with `landmarker = "mediapipe"`).
+    /// MediaPipe's settings (with `landmarker = "mediapipe"`; default
+    /// [`MediaPipeConfig::for_tabletop`]).
     #[cfg(feature = "mediapipe")]
     pub mediapipe: MediaPipeConfig,
     /// The pointing plugin's own settings.
     pub pointing: PointingConfig,
+}
+
+impl Default for PointingPluginConfig {
+    fn default() -> Self {
+        Self {
+            landmarker: LandmarkerChoice::default(),
+            #[cfg(feature = "mediapipe")]
+            mediapipe: MediaPipeConfig::for_tabletop(),
+            pointing: PointingConfig::default(),
+        }
+    }
 }
 
 impl PointingPluginConfig {
@@ -75,8 +87,9 @@ struct InnerPlugin {
     config: Option<toml::Value>,
 }
 
+/// `plugins` and the [`FusionConfig`] keys beside it (checked by `FusionConfig`'s own
+/// `deny_unknown_fields`: serde's does not combine with `flatten`).
 #[derive(Deserialize)]
-#[serde(deny_unknown_fields)]
 struct FusionPluginConfig {
     #[serde(default)]
     plugins: Vec<InnerPlugin>,

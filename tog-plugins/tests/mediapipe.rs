@@ -495,3 +495,42 @@ fn full_variant_finds_the_same_hand_when_its_files_exist() {
         "full and lite disagree: {dist:?}"
     );
 }
+
+#[test]
+fn tiles_and_refinement_find_the_same_hand() {
+    let scene = load_rgb("hand_scene.png");
+    let plain = LITE.landmarks(&scene).expect("runs");
+    let tabletop = MediaPipeHands::new(MediaPipeConfig {
+        model_dir: Some(model_dir()),
+        ..MediaPipeConfig::for_tabletop()
+    })
+    .expect("loads");
+    let palms = tabletop.detect_palms(&scene).expect("runs");
+    assert_eq!(palms.len(), 1, "the tiles' detections merge into one palm");
+    let found = tabletop.landmarks(&scene).expect("runs");
+    assert_eq!(found.len(), 1);
+    let d = plain[0]
+        .landmarks
+        .iter()
+        .zip(&found[0].landmarks)
+        .map(|(a, b)| (a - b).norm())
+        .fold(0.0, f64::max);
+    // the same hand: every landmark within 8 % of the hand region's side
+    let side = plain[0].roi.size;
+    assert!(
+        d < 0.08 * side,
+        "refined landmarks moved {d:.1} px (region {side:.0} px)"
+    );
+    assert!(found[0].presence > 0.8, "presence {}", found[0].presence);
+    // the refinement region of a hand's own landmarks holds all of them
+    let roi = tog_plugins::hands::roi_from_landmarks(&plain[0].landmarks);
+    let (s, c) = roi.rotation.sin_cos();
+    for p in &plain[0].landmarks {
+        let q = p - roi.center;
+        let (x, y) = (c * q.x + s * q.y, -s * q.x + c * q.y);
+        assert!(
+            x.abs() < roi.size / 2.0 && y.abs() < roi.size / 2.0,
+            "{p} outside {roi:?}"
+        );
+    }
+}

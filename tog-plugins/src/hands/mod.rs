@@ -41,6 +41,7 @@ pub mod mediapipe;
 #[cfg(feature = "mediapipe")]
 pub use mediapipe::{
     LandmarkTensors, MediaPipeConfig, MediaPipeHands, MediaPipeVariant, PalmDetection, PalmTensors,
+    roi_from_landmarks,
 };
 
 /// Number of landmarks of a hand.
