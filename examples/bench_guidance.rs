@@ -385,7 +385,7 @@ fn draw_picture(p: &Picture, path: &Path) -> Result<()> {
 }
 
 fn draw_rates(rows: &[(String, &Tally)], path: &Path) -> Result<()> {
-    let (w, row_h) = (760u32, 34u32);
+    let (w, row_h) = (960u32, 34u32);
     let h = row_h * rows.len() as u32 + 40;
     let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
     common::draw_text(&mut img, 10, 10, "CORRECT-TARGET RATE", [0, 0, 0], 2);
@@ -399,8 +399,8 @@ fn draw_rates(rows: &[(String, &Tally)], path: &Path) -> Result<()> {
             [0, 0, 0],
             2,
         );
-        let x0 = 300u32;
-        let len = (t.rate() * f64::from(w - x0 - 120)).round() as u32;
+        let x0 = 400u32;
+        let len = (t.rate() * f64::from(w - x0 - 190)).round() as u32;
         for x in x0..x0 + len {
             for yy in y + 4..y + row_h - 6 {
                 img.put_pixel(x, yy, image::Rgb([60, 120, 200]));
@@ -493,17 +493,18 @@ fn main() -> Result<()> {
                     Err(e) => t.add_error(e, ms),
                 }
             }
-            if language_pic.is_none() && kind == "colour+category" {
-                if let Ok(target) = &res {
-                    language_pic = Some(Picture {
-                        rgb: frame.rgb().clone(),
-                        correct: on_object(target, labels, id),
-                        target: target.clone(),
-                        caption: format!("\"{text}\""),
-                        landmarks: None,
-                        ray: None,
-                    });
-                }
+            if language_pic.is_none()
+                && kind == "colour+category"
+                && let Ok(target) = &res
+            {
+                language_pic = Some(Picture {
+                    rgb: frame.rgb().clone(),
+                    correct: on_object(target, labels, id),
+                    target: target.clone(),
+                    caption: format!("\"{text}\""),
+                    landmarks: None,
+                    ray: None,
+                });
             }
         }
 
