@@ -184,6 +184,15 @@ pub enum Error {
         reason: String,
     },
 
+    /// A robot description (URDF) that cannot be used.
+    #[error("invalid robot description {origin}: {reason}")]
+    InvalidRobot {
+        /// Where it came from (a path, or "<string>").
+        origin: String,
+        /// What is wrong and what to do.
+        reason: String,
+    },
+
     /// A gesture cue, but no usable pointing hand in the frame.
     #[error("no pointing hand found: {reason}")]
     NoHand {

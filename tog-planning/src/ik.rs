@@ -1,0 +1,389 @@
+//! QP differential inverse kinematics with clarabel, in the manner of pink and mink.
+//!
+//! Each iteration solves, for the step `dq` of the joints that move the link,
+//!
+//! ```text
+//! min  ½ ‖J dq − g·e‖²_W + ½ λ ‖dq‖² + ½ μ ‖q + dq − q_posture‖²
+//! s.t. max(lower − q, −v_max·dt) ≤ dq ≤ min(upper − q, v_max·dt)
+//! ```
+//!
+//! with `e` the pose error (position, and the rotation vector of `R_target · Rᵀ`, base
+//! frame), `W = diag(1, 1, 1, w_o, w_o, w_o)`, `λ = λ₀ + λ_e‖e‖²` (Levenberg–Marquardt
+//! damping, which keeps steps sane near singularities), a small posture term `μ` towards
+//! `q_posture` (the start by default), joint position limits and velocity limits × `dt`.
+//! The QP's unconstrained minimiser is tried first: when it satisfies the bounds it is
+//! the QP's optimum (the problem is convex) and clarabel is not called; otherwise
+//! clarabel solves the bounded QP. The loop stops when the position error is within
+//! `position_tolerance` and the angle within `angle_tolerance` (1 mm, 0.5° by default).
+//!
+//! Not converging is an outcome ([`IkOutcome`]), not an error: `Err` is for bad input
+//! (a non-finite target, a joint vector of the wrong length, an unknown link).
+
+use clarabel::algebra::CscMatrix;
+use clarabel::solver::{
+    DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
+};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Rotation3, Vector6};
+use serde::{Deserialize, Serialize};
+use tog_core::{Error, Result};
+
+use crate::robot::RobotModel;
+
+/// Settings of [`QpIk`].
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IkConfig {
+    /// Converged when the position error is below this, metres.
+    pub position_tolerance: f64,
+    /// ... and the orientation error below this, radians.
+    pub angle_tolerance: f64,
+    /// Iterations before giving up.
+    pub max_iterations: usize,
+    /// Time step of one iteration, seconds: each joint moves at most `v_max · dt`.
+    pub dt: f64,
+    /// Fraction of the pose error asked for per iteration.
+    pub gain: f64,
+    /// Weight of the orientation error against the position error, m/rad.
+    pub orientation_weight: f64,
+    /// Constant damping λ₀.
+    pub damping: f64,
+    /// Error-scaled damping λ_e (λ = λ₀ + λ_e ‖e‖²).
+    pub error_damping: f64,
+    /// Posture weight μ.
+    pub posture_weight: f64,
+}
+
+impl Default for IkConfig {
+    fn default() -> Self {
+        Self {
+            position_tolerance: 1e-3,
+            angle_tolerance: 0.5f64.to_radians(),
+            max_iterations: 300,
+            dt: 0.1,
+            gain: 1.0,
+            orientation_weight: 0.3,
+            damping: 1e-6,
+            error_damping: 1e-3,
+            posture_weight: 1e-6,
+        }
+    }
+}
+
+impl IkConfig {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        let nonneg = |v: f64| v.is_finite() && v >= 0.0;
+        if positive(self.position_tolerance)
+            && positive(self.angle_tolerance)
+            && self.max_iterations > 0
+            && positive(self.dt)
+            && positive(self.gain)
+            && self.gain <= 1.0
+            && positive(self.orientation_weight)
+            && nonneg(self.damping)
+            && nonneg(self.error_damping)
+            && nonneg(self.posture_weight)
+        {
+            Ok(())
+        } else {
+            Err(Error::Config {
+                plugin: "qp-ik".into(),
+                reason: format!(
+                    "tolerances, dt, gain (<= 1) and orientation_weight must be > 0, max_iterations >= 1, the weights >= 0; got {self:?}"
+                ),
+            })
+        }
+    }
+}
+
+/// How an IK solve ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum IkOutcome {
+    /// Within both tolerances.
+    Converged,
+    /// `max_iterations` ran out.
+    MaxIterations,
+    /// The steps became negligible away from the target (a joint limit or a local
+    /// minimum holds the arm back).
+    Stalled,
+    /// The QP could not be solved (a start outside the joint limits, a solver failure).
+    Infeasible {
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The result of [`QpIk::solve`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct IkSolution {
+    /// How it ended.
+    pub outcome: IkOutcome,
+    /// The last joint vector (every degree of freedom, the others unchanged).
+    pub q: Vec<f64>,
+    /// Position error at `q`, metres.
+    pub position_error: f64,
+    /// Orientation error at `q`, radians.
+    pub angle_error: f64,
+    /// Iterations run.
+    pub iterations: usize,
+    /// Iterations that needed clarabel (a bound was active).
+    pub qp_solves: usize,
+}
+
+impl IkSolution {
+    /// Whether it converged.
+    pub fn converged(&self) -> bool {
+        self.outcome == IkOutcome::Converged
+    }
+}
+
+/// QP differential IK for one link of a robot (see the [module docs](self)).
+#[derive(Clone, Debug)]
+pub struct QpIk<'a> {
+    robot: &'a RobotModel,
+    link: usize,
+    config: IkConfig,
+    /// Degrees of freedom that move the link.
+    active: Vec<usize>,
+}
+
+/// Pose error `[position; rotation vector]` of `current` towards `target`, base frame.
+pub fn pose_error(target: &Isometry3<f64>, current: &Isometry3<f64>) -> Vector6<f64> {
+    let p = target.translation.vector - current.translation.vector;
+    let r = Rotation3::from(target.rotation * current.rotation.inverse()).scaled_axis();
+    Vector6::new(p.x, p.y, p.z, r.x, r.y, r.z)
+}
+
+fn dense_to_csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
+    let (rows, cols) = m.shape();
+    let mut colptr = Vec::with_capacity(cols + 1);
+    let mut rowval = Vec::new();
+    let mut nzval = Vec::new();
+    colptr.push(0);
+    for c in 0..cols {
+        for r in 0..rows {
+            if upper_only && r > c {
+                break;
+            }
+            let v = m[(r, c)];
+            if v != 0.0 {
+                rowval.push(r);
+                nzval.push(v);
+            }
+        }
+        colptr.push(rowval.len());
+    }
+    CscMatrix::new(rows, cols, colptr, rowval, nzval)
+}
+
+impl<'a> QpIk<'a> {
+    /// IK for link `link` of `robot`.
+    pub fn new(robot: &'a RobotModel, link: &str, config: IkConfig) -> Result<Self> {
+        config.validate()?;
+        let l = robot.require_link(link)?;
+        // the degrees of freedom on the path from the root to the link
+        let mut active = Vec::new();
+        let mut cur = l;
+        while let Some(j) = robot.links()[cur].parent_joint {
+            let joint = &robot.joints()[j];
+            if let Some(d) = joint.dof.or(joint.mimic.map(|m| m.dof))
+                && !active.contains(&d)
+            {
+                active.push(d);
+            }
+            cur = joint.parent;
+        }
+        active.sort_unstable();
+        Ok(Self {
+            robot,
+            link: l,
+            config,
+            active,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &IkConfig {
+        &self.config
+    }
+
+    /// Degrees of freedom that move the link, ascending.
+    pub fn active_dofs(&self) -> &[usize] {
+        &self.active
+    }
+
+    /// Drives the link from `q0` to `target` (`T_base←link`); `posture` (default `q0`)
+    /// is the configuration the small posture term pulls towards.
+    pub fn solve(
+        &self,
+        target: &Isometry3<f64>,
+        q0: &[f64],
+        posture: Option<&[f64]>,
+    ) -> Result<IkSolution> {
+        if !(target.translation.vector.iter().all(|v| v.is_finite())
+            && target.rotation.coords.iter().all(|v| v.is_finite()))
+        {
+            return Err(Error::invalid_argument(
+                "target",
+                "the target pose must be finite",
+            ));
+        }
+        let fk0 = self.robot.forward_kinematics(q0)?;
+        let posture = posture.unwrap_or(q0);
+        if posture.len() != q0.len() || posture.iter().any(|v| !v.is_finite()) {
+            return Err(Error::invalid_argument(
+                "posture",
+                format!("needs {} finite values", q0.len()),
+            ));
+        }
+        let c = &self.config;
+        let limits = self.robot.dof_limits();
+        let n = self.active.len();
+        let mut q = q0.to_vec();
+        let mut pose = fk0.poses[self.link];
+        let mut fk = fk0;
+        let mut qp_solves = 0;
+        let w = Vector6::new(
+            1.0,
+            1.0,
+            1.0,
+            c.orientation_weight,
+            c.orientation_weight,
+            c.orientation_weight,
+        );
+        let wm = Matrix6::from_diagonal(&w);
+        let finish = |outcome, q: Vec<f64>, pose: &Isometry3<f64>, it, qp_solves| {
+            let e = pose_error(target, pose);
+            IkSolution {
+                outcome,
+                q,
+                position_error: e.fixed_rows::<3>(0).norm(),
+                angle_error: e.fixed_rows::<3>(3).norm(),
+                iterations: it,
+                qp_solves,
+            }
+        };
+        if let Some(&d) = self
+            .active
+            .iter()
+            .find(|&&d| q[d] < limits[d].lower - 1e-9 || q[d] > limits[d].upper + 1e-9)
+        {
+            let reason = format!(
+                "the start has joint `{}` at {:.4}, outside [{:.4}, {:.4}]",
+                self.robot.dof_names()[d],
+                q[d],
+                limits[d].lower,
+                limits[d].upper
+            );
+            return Ok(finish(IkOutcome::Infeasible { reason }, q, &pose, 0, 0));
+        }
+        for it in 0..c.max_iterations {
+            let e = pose_error(target, &pose);
+            if e.fixed_rows::<3>(0).norm() <= c.position_tolerance
+                && e.fixed_rows::<3>(3).norm() <= c.angle_tolerance
+            {
+                return Ok(finish(IkOutcome::Converged, q, &pose, it, qp_solves));
+            }
+            let jac_full = self.robot.jacobian_from(&fk, self.link);
+            let jac = DMatrix::from_fn(6, n, |r, k| jac_full[(r, self.active[k])]);
+            let ew = e * c.gain;
+            let lambda = c.damping + c.error_damping * e.component_mul(&w).norm_squared();
+            let jt_w = jac.transpose() * DMatrix::from_column_slice(6, 6, wm.as_slice());
+            let mut p = &jt_w * &jac;
+            for k in 0..n {
+                p[(k, k)] += lambda + c.posture_weight;
+            }
+            let mut g = -(&jt_w * DVector::from_column_slice(ew.as_slice()));
+            for (k, &d) in self.active.iter().enumerate() {
+                g[k] += c.posture_weight * (q[d] - posture[d]);
+            }
+            let (lb, ub): (Vec<f64>, Vec<f64>) = self
+                .active
+                .iter()
+                .map(|&d| {
+                    let step = limits[d].velocity * c.dt;
+                    (
+                        (limits[d].lower - q[d]).max(-step).min(0.0),
+                        (limits[d].upper - q[d]).min(step).max(0.0),
+                    )
+                })
+                .unzip();
+            // the unconstrained minimiser, when it is inside the bounds, is the QP's
+            let dq = match p.clone().cholesky().map(|ch| ch.solve(&(-&g))) {
+                Some(x) if (0..n).all(|k| x[k] >= lb[k] && x[k] <= ub[k]) => x,
+                _ => {
+                    qp_solves += 1;
+                    match solve_box_qp(&p, &g, &lb, &ub) {
+                        Ok(x) => x,
+                        Err(reason) => {
+                            return Ok(finish(
+                                IkOutcome::Infeasible { reason },
+                                q,
+                                &pose,
+                                it,
+                                qp_solves,
+                            ));
+                        }
+                    }
+                }
+            };
+            for (k, &d) in self.active.iter().enumerate() {
+                q[d] = (q[d] + dq[k]).clamp(limits[d].lower, limits[d].upper);
+            }
+            fk = self.robot.forward_kinematics(&q)?;
+            pose = fk.poses[self.link];
+            if dq.amax() < 1e-10 {
+                return Ok(finish(IkOutcome::Stalled, q, &pose, it + 1, qp_solves));
+            }
+        }
+        let e = pose_error(target, &pose);
+        let outcome = if e.fixed_rows::<3>(0).norm() <= c.position_tolerance
+            && e.fixed_rows::<3>(3).norm() <= c.angle_tolerance
+        {
+            IkOutcome::Converged
+        } else {
+            IkOutcome::MaxIterations
+        };
+        Ok(finish(outcome, q, &pose, c.max_iterations, qp_solves))
+    }
+}
+
+/// `min ½ xᵀPx + gᵀx` s.t. `lb ≤ x ≤ ub`, with clarabel.
+fn solve_box_qp(
+    p: &DMatrix<f64>,
+    g: &DVector<f64>,
+    lb: &[f64],
+    ub: &[f64],
+) -> std::result::Result<DVector<f64>, String> {
+    let n = g.len();
+    // A = [I; −I], b = [ub; −lb]: A x + s = b, s ≥ 0
+    let mut a = DMatrix::zeros(2 * n, n);
+    for k in 0..n {
+        a[(k, k)] = 1.0;
+        a[(n + k, k)] = -1.0;
+    }
+    let b: Vec<f64> = ub.iter().copied().chain(lb.iter().map(|v| -v)).collect();
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .max_iter(100)
+        .build()
+        .map_err(|e| format!("clarabel settings: {e}"))?;
+    let cones = [NonnegativeConeT(2 * n)];
+    let mut solver = DefaultSolver::new(
+        &dense_to_csc(p, true),
+        g.as_slice(),
+        &dense_to_csc(&a, false),
+        &b,
+        &cones,
+        settings,
+    )
+    .map_err(|e| format!("clarabel rejected the QP: {e}"))?;
+    solver.solve();
+    match solver.solution.status {
+        SolverStatus::Solved | SolverStatus::AlmostSolved => {
+            Ok(DVector::from_vec(solver.solution.x.clone()))
+        }
+        s => Err(format!("clarabel: {s:?}")),
+    }
+}
