@@ -154,15 +154,6 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
     (out, t0.elapsed().as_secs_f64() * 1e3)
 }
 
-/// The top centre of an object's bounding box, table frame.
-fn top_center(scene: &TabletopScene, id: u16) -> Option<Point3<f64>> {
-    let o = scene.object(id)?;
-    let (shape, pose) = o.shape_and_pose();
-    let aabb = shape.compute_aabb(&tog::core::geometry::to_parry_pose(&pose));
-    let c = aabb.center();
-    Some(Point3::new(c.x, c.y, aabb.maxs.z))
-}
-
 /// What a person sees of an object: enough to tell templates' answers.
 struct Seen {
     id: u16,
@@ -193,15 +184,14 @@ fn seen_objects(
                 return None;
             }
             let (u, _) = mask.centroid()?;
-            let (shape, pose) = o.shape_and_pose();
-            let aabb = shape.compute_aabb(&tog::core::geometry::to_parry_pose(&pose));
+            let aabb = o.aabb();
             let eye = Point3::from(camera_pose.translation.vector);
             Some(Seen {
                 id: o.id,
                 color: o.color_name.clone(),
                 category: o.category.clone(),
                 u,
-                range: (Point3::from(pose.translation.vector) - eye).norm(),
+                range: (Point3::from(o.pose.translation.vector) - eye).norm(),
                 height: aabb.maxs.z,
                 volume: aabb.volume(),
                 visible_px,
@@ -434,18 +424,14 @@ fn main() -> Result<()> {
     let hand_params = HandParams::default();
     let click = ClickGuidance::default();
     let language = LanguageGuidance::default();
-    let mediapipe: Option<Arc<dyn HandLandmarker>> = if args.no_mediapipe {
+    let mediapipe = if args.no_mediapipe {
         None
     } else {
-        Some(Arc::new(
+        Some(
             MediaPipeHands::new(MediaPipeConfig::for_tabletop())
                 .context("loading the MediaPipe hand models (pass --no-mediapipe to skip)")?,
-        ))
+        )
     };
-    let pointing_image = mediapipe
-        .clone()
-        .map(|m| PointingGuidance::new(PointingConfig::default(), m))
-        .transpose()?;
 
     let mut tallies: BTreeMap<&str, Tally> = BTreeMap::new();
     let mut by_template: BTreeMap<&str, Tally> = BTreeMap::new();
@@ -514,7 +500,7 @@ fn main() -> Result<()> {
             if placed == POINTING_PER_SCENE {
                 break;
             }
-            let Some(aim) = top_center(&scene, s.id) else {
+            let Some(aim) = scene.object(s.id).map(|o| o.top_center()) else {
                 continue;
             };
             let Some(hand) = (0..PLACEMENT_TRIES)
@@ -563,9 +549,17 @@ fn main() -> Result<()> {
             }
 
             // end to end from the image
-            if let (Some(plugin), Some(landmarker)) = (&pointing_image, &mediapipe) {
-                let (res, ms) = timed(|| plugin.locate(&hframe, &Cue::Gesture));
-                let hands: Vec<Hand> = landmarker.landmarks(hframe.rgb())?;
+            // (the landmarks are read once, then handed to the plugin: the same work as
+            // `PointingGuidance::new(config, mediapipe).locate`, timed as the sum)
+            if let Some(landmarker) = &mediapipe {
+                let (hands, ms_landmarks) = timed(|| landmarker.landmarks(hframe.rgb()));
+                let hands: Vec<Hand> = hands?;
+                let plugin = PointingGuidance::new(
+                    PointingConfig::default(),
+                    Arc::new(FixedLandmarks::new(hands.clone())),
+                )?;
+                let (res, ms_locate) = timed(|| plugin.locate(&hframe, &Cue::Gesture));
+                let ms = ms_landmarks + ms_locate;
                 if let Some(h) = hands.first() {
                     mediapipe_found += 1;
                     presences.push(h.presence);

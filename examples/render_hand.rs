@@ -53,15 +53,6 @@ struct Args {
     out: PathBuf,
 }
 
-/// The top centre of an object's bounding box, table frame.
-fn top_center(scene: &TabletopScene, id: u16) -> Option<Point3<f64>> {
-    let o = scene.object(id)?;
-    let (shape, pose) = o.shape_and_pose();
-    let aabb = shape.compute_aabb(&tog::core::geometry::to_parry_pose(&pose));
-    let c = aabb.center();
-    Some(Point3::new(c.x, c.y, aabb.maxs.z))
-}
-
 fn main() -> Result<()> {
     let args = Args::parse();
     let scene = TabletopScene::generate(args.seed, &SceneParams::default())?;
@@ -82,7 +73,7 @@ fn main() -> Result<()> {
     // whole hand wins
     let placements: Vec<(u16, Point3<f64>, PointingHand)> = ids
         .iter()
-        .filter_map(|&id| Some((id, top_center(&scene, id)?)))
+        .filter_map(|&id| Some((id, scene.object(id)?.top_center())))
         .flat_map(|(id, target)| {
             (0..PLACEMENT_TRIES).filter_map(move |s| {
                 let hand = PointingHand::for_view(

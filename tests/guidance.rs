@@ -34,9 +34,7 @@ fn pointing_episode(seed: u64) -> Option<(RenderOutput, u16, [Point2<f64>; NUM_L
     let scene = TabletopScene::generate(seed, &SceneParams::default()).ok()?;
     let cam = sample_camera_pose(seed, &ViewParams::default());
     for o in &scene.objects {
-        let (shape, pose) = o.shape_and_pose();
-        let aabb = shape.compute_aabb(&tog::core::geometry::to_parry_pose(&pose));
-        let aim = Point3::new(aabb.center().x, aabb.center().y, aabb.maxs.z);
+        let aim = o.top_center();
         let Some(hand) = (0..4)
             .filter_map(|s| {
                 PointingHand::for_view(aim, &cam, &k, &HandParams::default(), seed * 16 + s)

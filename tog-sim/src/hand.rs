@@ -580,12 +580,8 @@ mod tests {
         (v - d * v.dot(&d)).norm()
     }
 
-    /// The top centre of an object: the highest point of its bounding box's centre column.
     fn top_center(scene: &TabletopScene, id: u16) -> Point3<f64> {
-        let (s, pose) = scene.objects[usize::from(id)].shape_and_pose();
-        let aabb = s.compute_aabb(&to_parry_pose(&pose));
-        let c = aabb.center();
-        Point3::new(c.x, c.y, aabb.maxs.z)
+        scene.objects[usize::from(id)].top_center()
     }
 
     #[test]

@@ -150,6 +150,20 @@ impl SceneObject {
     pub fn shape_and_pose(&self) -> (SharedShape, Isometry3<f64>) {
         (self.shape.parry_shape(), self.pose)
     }
+
+    /// Its axis-aligned bounding box, table frame.
+    pub fn aabb(&self) -> parry3d_f64::bounding_volume::Aabb {
+        let (shape, pose) = self.shape_and_pose();
+        shape.compute_aabb(&tog_core::geometry::to_parry_pose(&pose))
+    }
+
+    /// The top centre of its bounding box (the centre column's highest point), table
+    /// frame: where a person points at it.
+    pub fn top_center(&self) -> Point3<f64> {
+        let aabb = self.aabb();
+        let c = aabb.center();
+        Point3::new(c.x, c.y, aabb.maxs.z)
+    }
 }
 
 /// Parameters of scene generation.

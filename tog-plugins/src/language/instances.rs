@@ -208,12 +208,14 @@ fn describe(cloud: &PointCloud, plane: &Plane, members: &[usize], size: (u32, u3
     }
     let centroid = Point3::from(points.iter().map(|p| p.coords).sum::<Vector3<f64>>() / n);
     let heights: Vec<f64> = points.iter().map(|p| plane.signed_distance(p)).collect();
-    // robust top: the 99th percentile, not the maximum (depth noise)
-    let height = {
+    let sorted_heights = {
         let mut h = heights.clone();
         h.sort_by(f64::total_cmp);
-        h[((h.len() as f64 * 0.99) as usize).min(h.len() - 1)].max(0.0)
+        h
     };
+    let last = sorted_heights.len() - 1;
+    // robust top: the 99th percentile, not the maximum (depth noise)
+    let height = sorted_heights[((sorted_heights.len() as f64 * 0.99) as usize).min(last)].max(0.0);
     // footprint: the points projected on the plane, principal axes
     let (e1, e2) = plane_axes(plane);
     let flat: Vec<Vector2<f64>> = points
@@ -265,9 +267,7 @@ fn describe(cloud: &PointCloud, plane: &Plane, members: &[usize], size: (u32, u3
     let fill = filled as f64 / (gx * gy) as f64;
     // cavity: the rim's height (90th percentile) minus the middle's (cells within 30 %
     // of the centre)
-    let mut rim: Vec<f64> = heights.clone();
-    rim.sort_by(f64::total_cmp);
-    let rim_h = rim[(rim.len() * 9 / 10).min(rim.len() - 1)];
+    let rim_h = sorted_heights[(sorted_heights.len() * 9 / 10).min(last)];
     let mut middle: Vec<f64> = Vec::new();
     for j in 0..gy {
         for i in 0..gx {
