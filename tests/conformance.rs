@@ -1,4 +1,4 @@
-//! The conformance kits on every built-in detector and guidance plugin. A plugin author
+//! The conformance kits on every built-in detector, guidance plugin and planner. A plugin author
 //! runs the same checks on their own implementation with the same two macros.
 
 use tog::core::AntipodalDetector;
@@ -128,4 +128,10 @@ landmarker = "none"
     )
     .expect("valid config"),
     new_plugins::all_cues
+);
+
+tog_planning::planner_conformance!(
+    qp_planner,
+    tog::planning::QpPlanner::ur5e_2f85(),
+    tog::planning::conformance::PlannerFixture::ur5e_2f85()
 );

@@ -7,6 +7,8 @@
 //! s.t. max(lower − q, −v_max·dt) ≤ dq ≤ min(upper − q, v_max·dt)
 //! ```
 //!
+//! (plus, optionally, linear rows `c·dq ≤ u` from a [`StepConstraints`], e.g. the
+//! collision velocity dampers of [`crate::collision::CollisionDampers`])
 //! with `e` the pose error (position, and the rotation vector of `R_target · Rᵀ`, base
 //! frame), `W = diag(1, 1, 1, w_o, w_o, w_o)`, `λ = λ₀ + λ_e‖e‖²` (Levenberg–Marquardt
 //! damping, which keeps steps sane near singularities), a small posture term `μ` towards
@@ -15,6 +17,9 @@
 //! the QP's optimum (the problem is convex) and clarabel is not called; otherwise
 //! clarabel solves the bounded QP. The loop stops when the position error is within
 //! `position_tolerance` and the angle within `angle_tolerance` (1 mm, 0.5° by default).
+//! With `restarts > 0`, a solve that does not converge from the start is retried from
+//! that many other starts (a fixed pseudo-random sequence inside the joint limits, so
+//! results are reproducible), as TRAC-IK does; the first converged one is returned.
 //!
 //! Not converging is an outcome ([`IkOutcome`]), not an error: `Err` is for bad input
 //! (a non-finite target, a joint vector of the wrong length, an unknown link).
@@ -23,6 +28,8 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus,
 };
+use std::f64::consts::PI;
+
 use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Rotation3, Vector6};
 use serde::{Deserialize, Serialize};
 use tog_core::{Error, Result};
@@ -51,6 +58,8 @@ pub struct IkConfig {
     pub error_damping: f64,
     /// Posture weight μ.
     pub posture_weight: f64,
+    /// Extra starts tried after a failed solve from the given start.
+    pub restarts: usize,
 }
 
 impl Default for IkConfig {
@@ -65,6 +74,7 @@ impl Default for IkConfig {
             damping: 1e-6,
             error_damping: 1e-3,
             posture_weight: 1e-6,
+            restarts: 0,
         }
     }
 }
@@ -129,6 +139,40 @@ pub struct IkSolution {
     pub iterations: usize,
     /// Iterations that needed clarabel (a bound was active).
     pub qp_solves: usize,
+    /// Starts tried (1 without restarts).
+    pub starts: usize,
+    /// Every iterate from the start to `q` when [`SolveOptions::record_path`] was set
+    /// (the last start's, after restarts), else empty.
+    pub path: Vec<Vec<f64>>,
+}
+
+/// One linear row `coefficients · dq ≤ upper` on a step (`coefficients` has one entry per
+/// degree of freedom of the robot).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LinearConstraint {
+    /// One per degree of freedom.
+    pub coefficients: Vec<f64>,
+    /// Right-hand side.
+    pub upper: f64,
+}
+
+/// Extra rows on each IK step, recomputed at every iterate (collision dampers).
+pub trait StepConstraints: Send + Sync {
+    /// Rows at joint vector `q` whose link poses are `fk`.
+    fn rows(&self, q: &[f64], fk: &crate::robot::LinkPoses) -> Result<Vec<LinearConstraint>>;
+}
+
+/// Options of [`QpIk::solve_with`].
+#[derive(Clone, Copy, Default)]
+pub struct SolveOptions<'c> {
+    /// Configuration the posture term pulls towards (default: the start).
+    pub posture: Option<&'c [f64]>,
+    /// Extra rows per step.
+    pub constraints: Option<&'c dyn StepConstraints>,
+    /// Keep every iterate in [`IkSolution::path`].
+    pub record_path: bool,
+    /// Overrides the configured restarts (0 = one start only).
+    pub restarts: Option<usize>,
 }
 
 impl IkSolution {
@@ -221,6 +265,63 @@ impl<'a> QpIk<'a> {
         q0: &[f64],
         posture: Option<&[f64]>,
     ) -> Result<IkSolution> {
+        self.solve_with(
+            target,
+            q0,
+            &SolveOptions {
+                posture,
+                ..SolveOptions::default()
+            },
+        )
+    }
+
+    /// [`QpIk::solve`] with extra rows, a recorded path, or other restarts.
+    pub fn solve_with(
+        &self,
+        target: &Isometry3<f64>,
+        q0: &[f64],
+        opts: &SolveOptions<'_>,
+    ) -> Result<IkSolution> {
+        let first = self.solve_once(target, q0, opts)?;
+        let restarts = opts.restarts.unwrap_or(self.config.restarts);
+        // a start outside the limits is the caller's to fix, not a reason to wander
+        let bad_start =
+            matches!(first.outcome, IkOutcome::Infeasible { .. }) && first.iterations == 0;
+        if first.converged() || restarts == 0 || bad_start {
+            return Ok(first);
+        }
+        let limits = self.robot.dof_limits();
+        let mut rng = SplitMix64(0x5eed);
+        let (mut iterations, mut qp_solves) = (first.iterations, first.qp_solves);
+        let mut best = first;
+        let mut starts = 1;
+        while starts <= restarts && !best.converged() {
+            let mut q = q0.to_vec();
+            for &d in &self.active {
+                let (lo, hi) = (limits[d].lower.max(-PI), limits[d].upper.min(PI));
+                q[d] = lo + (hi - lo) * rng.next_unit();
+            }
+            let sol = self.solve_once(target, &q, opts)?;
+            starts += 1;
+            iterations += sol.iterations;
+            qp_solves += sol.qp_solves;
+            if sol.converged() || sol.position_error < best.position_error {
+                best = sol;
+            }
+        }
+        best.iterations = iterations;
+        best.qp_solves = qp_solves;
+        best.starts = starts;
+        Ok(best)
+    }
+
+    fn solve_once(
+        &self,
+        target: &Isometry3<f64>,
+        q0: &[f64],
+        opts: &SolveOptions<'_>,
+    ) -> Result<IkSolution> {
+        let posture = opts.posture;
         if !(target.translation.vector.iter().all(|v| v.is_finite())
             && target.rotation.coords.iter().all(|v| v.is_finite()))
         {
@@ -253,7 +354,11 @@ impl<'a> QpIk<'a> {
             c.orientation_weight,
         );
         let wm = Matrix6::from_diagonal(&w);
-        let finish = |outcome, q: Vec<f64>, pose: &Isometry3<f64>, it, qp_solves| {
+        let mut path = Vec::new();
+        if opts.record_path {
+            path.push(q.clone());
+        }
+        let finish = |outcome, q: Vec<f64>, pose: &Isometry3<f64>, it, qp_solves, path| {
             let e = pose_error(target, pose);
             IkSolution {
                 outcome,
@@ -262,6 +367,8 @@ impl<'a> QpIk<'a> {
                 angle_error: e.fixed_rows::<3>(3).norm(),
                 iterations: it,
                 qp_solves,
+                starts: 1,
+                path,
             }
         };
         if let Some(&d) = self
@@ -276,14 +383,21 @@ impl<'a> QpIk<'a> {
                 limits[d].lower,
                 limits[d].upper
             );
-            return Ok(finish(IkOutcome::Infeasible { reason }, q, &pose, 0, 0));
+            return Ok(finish(
+                IkOutcome::Infeasible { reason },
+                q,
+                &pose,
+                0,
+                0,
+                path,
+            ));
         }
         for it in 0..c.max_iterations {
             let e = pose_error(target, &pose);
             if e.fixed_rows::<3>(0).norm() <= c.position_tolerance
                 && e.fixed_rows::<3>(3).norm() <= c.angle_tolerance
             {
-                return Ok(finish(IkOutcome::Converged, q, &pose, it, qp_solves));
+                return Ok(finish(IkOutcome::Converged, q, &pose, it, qp_solves, path));
             }
             let jac_full = self.robot.jacobian_from(&fk, self.link);
             let jac = DMatrix::from_fn(6, n, |r, k| jac_full[(r, self.active[k])]);
@@ -309,12 +423,33 @@ impl<'a> QpIk<'a> {
                     )
                 })
                 .unzip();
-            // the unconstrained minimiser, when it is inside the bounds, is the QP's
+            let rows: Vec<(Vec<f64>, f64)> = match opts.constraints {
+                Some(c) => c
+                    .rows(&q, &fk)?
+                    .into_iter()
+                    .map(|r| {
+                        let coef = self
+                            .active
+                            .iter()
+                            .map(|&d| r.coefficients.get(d).copied().unwrap_or(0.0))
+                            .collect();
+                        (coef, r.upper)
+                    })
+                    .collect(),
+                None => Vec::new(),
+            };
+            let satisfies = |x: &DVector<f64>| {
+                (0..n).all(|k| x[k] >= lb[k] && x[k] <= ub[k])
+                    && rows.iter().all(|(c, u)| {
+                        c.iter().zip(x.iter()).map(|(a, b)| a * b).sum::<f64>() <= *u + 1e-12
+                    })
+            };
+            // the unconstrained minimiser, when it satisfies every row, is the QP's
             let dq = match p.clone().cholesky().map(|ch| ch.solve(&(-&g))) {
-                Some(x) if (0..n).all(|k| x[k] >= lb[k] && x[k] <= ub[k]) => x,
+                Some(x) if satisfies(&x) => x,
                 _ => {
                     qp_solves += 1;
-                    match solve_box_qp(&p, &g, &lb, &ub) {
+                    match solve_qp(&p, &g, &lb, &ub, &rows) {
                         Ok(x) => x,
                         Err(reason) => {
                             return Ok(finish(
@@ -323,6 +458,7 @@ impl<'a> QpIk<'a> {
                                 &pose,
                                 it,
                                 qp_solves,
+                                path,
                             ));
                         }
                     }
@@ -333,8 +469,18 @@ impl<'a> QpIk<'a> {
             }
             fk = self.robot.forward_kinematics(&q)?;
             pose = fk.poses[self.link];
+            if opts.record_path {
+                path.push(q.clone());
+            }
             if dq.amax() < 1e-10 {
-                return Ok(finish(IkOutcome::Stalled, q, &pose, it + 1, qp_solves));
+                return Ok(finish(
+                    IkOutcome::Stalled,
+                    q,
+                    &pose,
+                    it + 1,
+                    qp_solves,
+                    path,
+                ));
             }
         }
         let e = pose_error(target, &pose);
@@ -345,31 +491,57 @@ impl<'a> QpIk<'a> {
         } else {
             IkOutcome::MaxIterations
         };
-        Ok(finish(outcome, q, &pose, c.max_iterations, qp_solves))
+        Ok(finish(outcome, q, &pose, c.max_iterations, qp_solves, path))
     }
 }
 
-/// `min ½ xᵀPx + gᵀx` s.t. `lb ≤ x ≤ ub`, with clarabel.
-fn solve_box_qp(
+/// A small deterministic generator for restart seeds (no `rand` dependency).
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next_unit(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        (z >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
+
+/// `min ½ xᵀPx + gᵀx` s.t. `lb ≤ x ≤ ub` and `cᵢ·x ≤ uᵢ`, with clarabel.
+fn solve_qp(
     p: &DMatrix<f64>,
     g: &DVector<f64>,
     lb: &[f64],
     ub: &[f64],
+    rows: &[(Vec<f64>, f64)],
 ) -> std::result::Result<DVector<f64>, String> {
     let n = g.len();
-    // A = [I; −I], b = [ub; −lb]: A x + s = b, s ≥ 0
-    let mut a = DMatrix::zeros(2 * n, n);
+    let m = rows.len();
+    // A = [I; −I; C], b = [ub; −lb; u]: A x + s = b, s ≥ 0
+    let mut a = DMatrix::zeros(2 * n + m, n);
     for k in 0..n {
         a[(k, k)] = 1.0;
         a[(n + k, k)] = -1.0;
     }
-    let b: Vec<f64> = ub.iter().copied().chain(lb.iter().map(|v| -v)).collect();
+    for (r, (c, _)) in rows.iter().enumerate() {
+        for k in 0..n {
+            a[(2 * n + r, k)] = c[k];
+        }
+    }
+    let b: Vec<f64> = ub
+        .iter()
+        .copied()
+        .chain(lb.iter().map(|v| -v))
+        .chain(rows.iter().map(|r| r.1))
+        .collect();
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
         .max_iter(100)
         .build()
         .map_err(|e| format!("clarabel settings: {e}"))?;
-    let cones = [NonnegativeConeT(2 * n)];
+    let cones = [NonnegativeConeT(2 * n + m)];
     let mut solver = DefaultSolver::new(
         &dense_to_csc(p, true),
         g.as_slice(),

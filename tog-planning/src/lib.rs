@@ -1,14 +1,25 @@
 #![doc = include_str!("../README.md")]
 
+pub mod collision;
+#[cfg(feature = "conformance")]
+pub mod conformance;
 pub mod ik;
 pub mod planner;
+pub mod qp_planner;
 pub mod robot;
 
-pub use ik::{IkConfig, IkOutcome, IkSolution, QpIk};
+pub use collision::{
+    CheckOptions, CollisionChecker, CollisionDampers, DamperConfig, Hit, Obstacle, Obstacles,
+    ParryChecker, Proximity, RobotCollider, ShapeQuery, VoxelCloud,
+};
+pub use ik::{
+    IkConfig, IkOutcome, IkSolution, LinearConstraint, QpIk, SolveOptions, StepConstraints,
+};
 pub use planner::{
     BoxObstacle, GraspPlan, JointTrajectory, Phase, PlanOutcome, PlanRequest, Planner,
     PlanningScene, RejectReason, Rejection, RobotState, Stage, TrajectoryPoint,
 };
+pub use qp_planner::{PlannerConfig, QpPlanner};
 pub use robot::{
     Collision, Geometry, Joint, JointKind, JointLimits, Link, LinkPoses, Mimic, RobotModel,
     UR5E_2F85_URDF,

@@ -36,12 +36,25 @@ pub struct RobotState {
 }
 
 /// An obstacle box in the base frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct BoxObstacle {
+    /// What it is (`"table"`), for rejection reasons.
+    pub name: String,
     /// `T_base←box`.
     pub pose: Isometry3<f64>,
     /// Half extents, metres.
     pub half_extents: Vector3<f64>,
+}
+
+impl BoxObstacle {
+    /// A box called `name` at `pose` with these half extents.
+    pub fn new(name: impl Into<String>, pose: Isometry3<f64>, half_extents: Vector3<f64>) -> Self {
+        Self {
+            name: name.into(),
+            pose,
+            half_extents,
+        }
+    }
 }
 
 /// What the robot must not hit, in the robot base frame.
@@ -122,6 +135,8 @@ pub enum Stage {
     Lift,
     /// The joint-space move from the current state.
     Transit,
+    /// The move back after the lift.
+    Retreat,
 }
 
 /// Why a grasp was not planned.
@@ -194,6 +209,10 @@ pub struct GraspPlan {
     pub outcome: PlanOutcome,
     /// The planned grasp, base frame.
     pub grasp: Option<Grasp>,
+    /// The tool pose (base frame) the trajectory's grasp waypoint (the last
+    /// [`Phase::Approach`] point) reaches: its z axis is the grasp's approach and its
+    /// origin lies on the approach line through the grasp point.
+    pub tcp_goal: Option<Isometry3<f64>>,
     /// The trajectory executing it.
     pub trajectory: Option<JointTrajectory>,
     /// Every grasp tried and rejected, in the order tried.
@@ -206,6 +225,7 @@ impl GraspPlan {
         Self {
             outcome,
             grasp: None,
+            tcp_goal: None,
             trajectory: None,
             rejections,
         }
