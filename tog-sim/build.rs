@@ -1,9 +1,7 @@
 //! With the `dart` feature: make binaries of this package find the libpython pyo3 links
 //! (an rpath to the interpreter's lib dir, so a system libpython of another patch
-//! version is not picked up at run time) and bake the defaults the runtime uses to find
-//! the venv holding dartpy.
-
-use std::path::PathBuf;
+//! version is not picked up at run time). The venv search (and its baked default)
+//! lives in tog-planning's `python` module.
 
 fn main() {
     println!("cargo:rerun-if-changed=build.rs");
@@ -17,16 +15,4 @@ fn main() {
         // for dependents' build scripts: DEP_TOG_SIM_PYTHON_LIBDIR
         println!("cargo:libdir={dir}");
     }
-    println!(
-        "cargo:rustc-env=TOG_PYTHON_VERSION={}.{}",
-        cfg.version().major,
-        cfg.version().minor
-    );
-    let manifest =
-        PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
-    let workspace = manifest.parent().unwrap_or(&manifest);
-    println!(
-        "cargo:rustc-env=TOG_DEFAULT_VENV={}",
-        workspace.join(".venv").display()
-    );
 }

@@ -58,6 +58,17 @@ pub trait CollisionChecker: Send + Sync {
     fn name(&self) -> &str;
     /// One [`Proximity`] per query, in order.
     fn proximities(&self, queries: &[ShapeQuery<'_>]) -> Result<Vec<Proximity>>;
+    /// Like [`CollisionChecker::proximities`], for a caller that only cares about pairs
+    /// closer than `max_distance`: a backend may answer farther pairs less precisely (but
+    /// never below `max_distance`). The default answers all precisely.
+    fn proximities_within(
+        &self,
+        queries: &[ShapeQuery<'_>],
+        max_distance: f64,
+    ) -> Result<Vec<Proximity>> {
+        let _ = max_distance;
+        self.proximities(queries)
+    }
 }
 
 impl<T: CollisionChecker + ?Sized> CollisionChecker for &T {
@@ -66,6 +77,13 @@ impl<T: CollisionChecker + ?Sized> CollisionChecker for &T {
     }
     fn proximities(&self, queries: &[ShapeQuery<'_>]) -> Result<Vec<Proximity>> {
         (**self).proximities(queries)
+    }
+    fn proximities_within(
+        &self,
+        queries: &[ShapeQuery<'_>],
+        max_distance: f64,
+    ) -> Result<Vec<Proximity>> {
+        (**self).proximities_within(queries, max_distance)
     }
 }
 
@@ -76,6 +94,13 @@ impl<T: CollisionChecker + ?Sized> CollisionChecker for Box<T> {
     fn proximities(&self, queries: &[ShapeQuery<'_>]) -> Result<Vec<Proximity>> {
         (**self).proximities(queries)
     }
+    fn proximities_within(
+        &self,
+        queries: &[ShapeQuery<'_>],
+        max_distance: f64,
+    ) -> Result<Vec<Proximity>> {
+        (**self).proximities_within(queries, max_distance)
+    }
 }
 
 impl<T: CollisionChecker + ?Sized> CollisionChecker for std::sync::Arc<T> {
@@ -84,6 +109,13 @@ impl<T: CollisionChecker + ?Sized> CollisionChecker for std::sync::Arc<T> {
     }
     fn proximities(&self, queries: &[ShapeQuery<'_>]) -> Result<Vec<Proximity>> {
         (**self).proximities(queries)
+    }
+    fn proximities_within(
+        &self,
+        queries: &[ShapeQuery<'_>],
+        max_distance: f64,
+    ) -> Result<Vec<Proximity>> {
+        (**self).proximities_within(queries, max_distance)
     }
 }
 
@@ -132,13 +164,76 @@ fn parry_shape(g: &Geometry) -> Result<(SharedShape, Option<UnitQuaternion<f64>>
     })
 }
 
-/// The parry3d-f64 backend (exact for primitives: GJK/EPA and closed forms).
+/// Refines the distance of two separated convex shapes. parry's GJK stops when a new
+/// support point is too close to its simplex, which on curved shapes (cylinders,
+/// capsules, balls) leaves the distance up to ~10 µm long. The distance is also
+/// `max_{|n| = 1} n · (s_B(−n) − s_A(n))` (the support functions' dual, a lower bound
+/// for every `n`); a pattern search on the unit sphere from GJK's normal maximises it.
+/// Returns the refined distance and normal when the search converged (its step fell
+/// below 1e-11 rad) and the bound is consistent with GJK's, else `None` (keep GJK's).
+fn refine_distance(
+    ma: &dyn parry3d_f64::shape::SupportMap,
+    pa: &parry3d_f64::math::Pose,
+    mb: &dyn parry3d_f64::shape::SupportMap,
+    pb: &parry3d_f64::math::Pose,
+    upper: f64,
+    n0: Vector3<f64>,
+) -> Option<(f64, Vector3<f64>)> {
+    let lower = |n: &Vector3<f64>| {
+        let v = to_parry_vector(n);
+        let a = ma.support_point(pa, v);
+        let b = mb.support_point(pb, -v);
+        v.dot(b - a)
+    };
+    let mut n = n0;
+    let mut best = lower(&n);
+    let mut step = 1e-3;
+    let mut evals = 0;
+    while step > 1e-11 {
+        if evals > 2000 {
+            return None;
+        }
+        // eight directions in the tangent plane
+        let t1 = n
+            .cross(&Vector3::x())
+            .try_normalize(1e-6)
+            .unwrap_or_else(|| n.cross(&Vector3::y()).normalize());
+        let t2 = n.cross(&t1);
+        let mut improved = false;
+        for k in 0..8 {
+            let ang = std::f64::consts::FRAC_PI_4 * k as f64;
+            let m = (n + (t1 * ang.cos() + t2 * ang.sin()) * step).normalize();
+            let l = lower(&m);
+            evals += 1;
+            if l > best {
+                best = l;
+                n = m;
+                improved = true;
+                break;
+            }
+        }
+        if !improved {
+            step *= 0.5;
+        }
+    }
+    (best <= upper + 1e-12 && best > 0.0).then_some((best, n))
+}
+
+/// The parry3d-f64 backend: GJK/EPA and parry's closed forms, with the distance of
+/// separated pairs refined on the support functions' dual (parry's GJK alone is up to
+/// ~10 µm long on curved shapes; refined, it agrees with coal to ~1e-9 m). The witness
+/// points stay GJK's (within micrometres of the exact ones).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ParryChecker;
 
 impl ParryChecker {
-    /// One pair.
+    /// One pair, precisely.
     pub fn proximity(&self, q: &ShapeQuery<'_>) -> Result<Proximity> {
+        self.proximity_refined_below(q, f64::INFINITY)
+    }
+
+    /// One pair; GJK's distance is refined only when it is below `refine_below`.
+    fn proximity_refined_below(&self, q: &ShapeQuery<'_>, refine_below: f64) -> Result<Proximity> {
         let (sa, ra) = parry_shape(q.a)?;
         let (sb, rb) = parry_shape(q.b)?;
         let pose = |p: &Isometry3<f64>, r: Option<UnitQuaternion<f64>>| {
@@ -156,14 +251,22 @@ impl ParryChecker {
             ClosestPoints::WithinMargin(p1, p2) => {
                 let (a, b) = (from_parry_point(p1), from_parry_point(p2));
                 let d = b - a;
-                let distance = d.norm();
-                let normal = if distance > 0.0 {
+                let mut distance = d.norm();
+                let mut normal = if distance > 0.0 {
                     d / distance
                 } else {
                     (q.pose_b.translation.vector - q.pose_a.translation.vector)
                         .try_normalize(1e-12)
                         .unwrap_or_else(Vector3::z)
                 };
+                if let (Some(ma), Some(mb), true) = (
+                    sa.as_support_map(),
+                    sb.as_support_map(),
+                    distance > 0.0 && distance < refine_below,
+                ) && let Some((dr, nr)) = refine_distance(ma, &pa, mb, &pb, distance, normal)
+                {
+                    (distance, normal) = (dr, nr);
+                }
                 Ok(Proximity {
                     distance,
                     point_a: a,
@@ -195,6 +298,17 @@ impl CollisionChecker for ParryChecker {
     }
     fn proximities(&self, queries: &[ShapeQuery<'_>]) -> Result<Vec<Proximity>> {
         queries.iter().map(|q| self.proximity(q)).collect()
+    }
+    fn proximities_within(
+        &self,
+        queries: &[ShapeQuery<'_>],
+        max_distance: f64,
+    ) -> Result<Vec<Proximity>> {
+        // GJK's distance is at most ~10 µm long: 0.1 mm past the threshold is safe
+        queries
+            .iter()
+            .map(|q| self.proximity_refined_below(q, max_distance + 1e-4))
+            .collect()
     }
 }
 
@@ -473,11 +587,11 @@ impl<'a> RobotCollider<'a> {
         };
         let parent_body = |b: usize| links[b].parent_joint.map(|j| body(joints[j].parent));
         let mut gripper = vec![false; links.len()];
-        for l in 0..links.len() {
+        for (l, is_gripper) in gripper.iter_mut().enumerate() {
             let mut cur = Some(l);
             while let Some(c) = cur {
                 if c == ee {
-                    gripper[l] = true;
+                    *is_gripper = true;
                     break;
                 }
                 cur = links[c].parent_joint.map(|j| joints[j].parent);
@@ -639,7 +753,7 @@ impl<'a> RobotCollider<'a> {
                 }
             }
         }
-        let prox = checker.proximities(&queries)?;
+        let prox = checker.proximities_within(&queries, opts.max_distance)?;
         if prox.len() != queries.len() {
             return Err(Error::Backend {
                 name: checker.name().into(),

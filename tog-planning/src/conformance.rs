@@ -123,7 +123,7 @@ impl PlannerFixture {
 }
 
 fn set(grasps: &[Grasp]) -> GraspSet {
-    grasps.iter().cloned().collect()
+    grasps.iter().copied().collect()
 }
 
 /// The name is non-empty.
@@ -280,13 +280,12 @@ pub fn is_continuous(planner: &dyn Planner, fx: &PlannerFixture) {
     let traj = plan.trajectory.as_ref().expect("checked");
     let names = fx.robot.dof_names();
     for w in traj.points.windows(2) {
-        for d in 0..names.len() {
+        for (d, name) in names.iter().enumerate() {
             let step = (w[1].positions[d] - w[0].positions[d]).abs();
             assert!(
                 step <= 0.1,
-                "{}: {} jumps by {step} between t = {} and {}",
+                "{}: {name} jumps by {step} between t = {} and {}",
                 planner.name(),
-                names[d],
                 w[0].time,
                 w[1].time
             );
@@ -370,10 +369,7 @@ pub fn unreachable_is_an_outcome(planner: &dyn Planner, fx: &PlannerFixture) {
         planner.name()
     );
     let plan = fx
-        .plan(
-            planner,
-            &set(&[fx.unreachable.clone(), fx.reachable.clone()]),
-        )
+        .plan(planner, &set(&[fx.unreachable, fx.reachable]))
         .unwrap_or_else(|e| panic!("{}: {e}", planner.name()));
     assert_eq!(
         plan.outcome,
@@ -416,7 +412,7 @@ pub fn bad_state_is_an_error(planner: &dyn Planner, fx: &PlannerFixture) {
 
 /// A grasp or a camera pose with NaN is an `Err`.
 pub fn non_finite_input_is_an_error(planner: &dyn Planner, fx: &PlannerFixture) {
-    let mut g = fx.reachable.clone();
+    let mut g = fx.reachable;
     g.translation.x = f64::NAN;
     assert!(
         fx.plan(planner, &set(&[g])).is_err(),

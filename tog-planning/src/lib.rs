@@ -1,10 +1,14 @@
 #![doc = include_str!("../README.md")]
 
+#[cfg(feature = "coal")]
+pub mod coal;
 pub mod collision;
 #[cfg(feature = "conformance")]
 pub mod conformance;
 pub mod ik;
 pub mod planner;
+#[cfg(feature = "coal")]
+pub mod python;
 pub mod qp_planner;
 pub mod robot;
 
@@ -17,7 +21,7 @@ pub use ik::{
 };
 pub use planner::{
     BoxObstacle, GraspPlan, JointTrajectory, Phase, PlanOutcome, PlanRequest, Planner,
-    PlanningScene, RejectReason, Rejection, RobotState, Stage, TrajectoryPoint,
+    PlanningScene, RejectReason, Rejection, RobotState, Stage, TrajectoryPoint, frame_extrinsics,
 };
 pub use qp_planner::{PlannerConfig, QpPlanner};
 pub use robot::{

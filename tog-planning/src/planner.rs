@@ -24,7 +24,7 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use tog_core::{Grasp, GraspSet, Result};
+use tog_core::{Error, Grasp, GraspSet, Mask, PointCloud, Result, RgbdFrame};
 
 /// Joint positions of the robot, by name (radians or metres).
 #[derive(Clone, Debug, PartialEq)]
@@ -66,6 +66,60 @@ pub struct PlanningScene {
     pub boxes: Vec<BoxObstacle>,
     /// Index of the points belonging to the target, which the fingers may touch.
     pub target_points: Vec<usize>,
+}
+
+impl PlanningScene {
+    /// The scene a frame shows, in the robot base frame: every pixel with depth
+    /// (through the frame's `camera_to_base`), the target's pixels marked (`target`
+    /// must have the frame's size), plus known boxes (the table).
+    ///
+    /// `Err` when the frame has no extrinsics (attach them with
+    /// [`RgbdFrame::with_camera_to_base`]) or the mask's size differs.
+    pub fn from_frame(
+        frame: &RgbdFrame,
+        target: Option<&Mask>,
+        boxes: Vec<BoxObstacle>,
+    ) -> Result<Self> {
+        let camera_to_base = frame_extrinsics(frame)?;
+        if let Some(m) = target
+            && m.size() != frame.size()
+        {
+            return Err(Error::SizeMismatch {
+                what: "target mask",
+                expected: frame.size(),
+                got: m.size(),
+            });
+        }
+        let cloud = PointCloud::from_frame(frame);
+        let mut target_points = Vec::new();
+        let points = cloud
+            .points()
+            .iter()
+            .zip(cloud.pixels())
+            .enumerate()
+            .map(|(i, (p, &(u, v)))| {
+                if target.is_some_and(|m| m.get(u, v)) {
+                    target_points.push(i);
+                }
+                camera_to_base * p
+            })
+            .collect();
+        Ok(Self {
+            points,
+            boxes,
+            target_points,
+        })
+    }
+}
+
+/// The frame's `T_base←camera`, or an error that says how to attach it.
+pub fn frame_extrinsics(frame: &RgbdFrame) -> Result<Isometry3<f64>> {
+    frame.camera_to_base().copied().ok_or_else(|| {
+        Error::invalid_argument(
+            "frame",
+            "the frame has no camera pose in the robot base frame, so its grasps cannot be              planned; attach the extrinsics with RgbdFrame::with_camera_to_base",
+        )
+    })
 }
 
 /// A planning request.

@@ -1,10 +1,9 @@
 //! DART physics through dartpy 6.20 (PyPI), embedded with pyo3 (feature `dart`).
 //!
 //! The interpreter is the one pyo3 linked at build time (its lib dir is baked in as an
-//! rpath by the build script). dartpy itself lives in a virtual environment:
-//! `TOG_PYTHON_VENV` if set, else the first of `VIRTUAL_ENV`, `./.venv` and the
-//! workspace's `.venv` (baked at build time) that exists; its `site-packages` is added with `site.addsitedir`, which also
-//! runs the `.pth` files coal's cmeel layout needs. `scripts/setup-python.sh` creates the
+//! rpath by the build script). dartpy itself lives in a virtual environment, found as
+//! [`tog_planning::python`] says (`TOG_PYTHON_VENV`, else `VIRTUAL_ENV`, `./.venv`, the
+//! workspace `.venv`; the same search coal's backend uses). `scripts/setup-python.sh` creates the
 //! workspace venv with the pinned `dartpy==6.20.0` and `coal==3.0.3`.
 //!
 //! Traffic is coarse: a whole scene goes to Python as JSON and comes back as JSON after
@@ -17,7 +16,7 @@
 //! `TOG_REQUIRE_DART=1`, so CI cannot pass by skipping.
 
 use std::ffi::CString;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -25,9 +24,6 @@ use pyo3::types::PyModule;
 use tog_core::{Error, Result};
 
 const HELPER_SOURCE: &str = include_str!("helper.py");
-
-/// Python version pyo3 linked against (`"3.11"`).
-pub const PYTHON_VERSION: &str = env!("TOG_PYTHON_VERSION");
 
 static HELPER: PyOnceLock<std::result::Result<Py<PyModule>, String>> = PyOnceLock::new();
 
@@ -42,33 +38,7 @@ pub struct DartInfo {
     pub python: String,
 }
 
-/// The venv candidates, in the order they are tried. `TOG_PYTHON_VENV`, when set, is
-/// the only one.
-pub fn venv_candidates() -> Vec<PathBuf> {
-    if let Some(p) = std::env::var_os("TOG_PYTHON_VENV").filter(|p| !p.is_empty()) {
-        return vec![PathBuf::from(p)];
-    }
-    let mut v = Vec::new();
-    if let Some(p) = std::env::var_os("VIRTUAL_ENV").filter(|p| !p.is_empty()) {
-        v.push(PathBuf::from(p));
-    }
-    v.push(PathBuf::from(".venv"));
-    v.push(PathBuf::from(env!("TOG_DEFAULT_VENV")));
-    v
-}
-
-fn site_packages(venv: &Path) -> PathBuf {
-    venv.join("lib")
-        .join(format!("python{PYTHON_VERSION}"))
-        .join("site-packages")
-}
-
-/// The first candidate venv that has a site-packages for our Python version.
-pub fn find_venv() -> Option<PathBuf> {
-    venv_candidates()
-        .into_iter()
-        .find(|v| site_packages(v).is_dir())
-}
+pub use tog_planning::python::{PYTHON_VERSION, find_venv, venv_candidates};
 
 fn unavailable(reason: String) -> Error {
     Error::Backend {
@@ -78,11 +48,7 @@ fn unavailable(reason: String) -> Error {
              Create it with `scripts/setup-python.sh` (python3 -m venv .venv && .venv/bin/pip install \
              dartpy==6.20.0 coal==3.0.3, with the Python {PYTHON_VERSION} tog-sim was built against), \
              or set TOG_PYTHON_VENV to a venv that has dartpy 6.20",
-            venv_candidates()
-                .iter()
-                .map(|p| p.display().to_string())
-                .collect::<Vec<_>>()
-                .join(", ")
+            tog_planning::python::candidates_text()
         )
         .into(),
     }
@@ -92,10 +58,7 @@ fn helper(py: Python<'_>) -> Result<&Py<PyModule>> {
     HELPER
         .get_or_init(py, || {
             let load = || -> PyResult<Py<PyModule>> {
-                if let Some(venv) = find_venv() {
-                    let site = py.import("site")?;
-                    site.call_method1("addsitedir", (site_packages(&venv).display().to_string(),))?;
-                }
+                tog_planning::python::add_venv_site(py)?;
                 py.import("dartpy")?;
                 let code = CString::new(HELPER_SOURCE).expect("helper.py has no NUL byte");
                 let module = PyModule::from_code(
