@@ -199,28 +199,6 @@ pub fn pose_error(target: &Isometry3<f64>, current: &Isometry3<f64>) -> Vector6<
     Vector6::new(p.x, p.y, p.z, r.x, r.y, r.z)
 }
 
-fn dense_to_csc(m: &DMatrix<f64>, upper_only: bool) -> CscMatrix<f64> {
-    let (rows, cols) = m.shape();
-    let mut colptr = Vec::with_capacity(cols + 1);
-    let mut rowval = Vec::new();
-    let mut nzval = Vec::new();
-    colptr.push(0);
-    for c in 0..cols {
-        for r in 0..rows {
-            if upper_only && r > c {
-                break;
-            }
-            let v = m[(r, c)];
-            if v != 0.0 {
-                rowval.push(r);
-                nzval.push(v);
-            }
-        }
-        colptr.push(rowval.len());
-    }
-    CscMatrix::new(rows, cols, colptr, rowval, nzval)
-}
-
 impl<'a> QpIk<'a> {
     /// IK for link `link` of `robot`.
     pub fn new(robot: &'a RobotModel, link: &str, config: IkConfig) -> Result<Self> {
@@ -345,6 +323,7 @@ impl<'a> QpIk<'a> {
         let mut pose = fk0.poses[self.link];
         let mut fk = fk0;
         let mut qp_solves = 0;
+        let mut workspace = QpWorkspace::default();
         let w = Vector6::new(
             1.0,
             1.0,
@@ -449,7 +428,7 @@ impl<'a> QpIk<'a> {
                 Some(x) if satisfies(&x) => x,
                 _ => {
                     qp_solves += 1;
-                    match solve_qp(&p, &g, &lb, &ub, &rows) {
+                    match workspace.solve(&p, &g, &lb, &ub, &rows) {
                         Ok(x) => x,
                         Err(reason) => {
                             return Ok(finish(
@@ -509,53 +488,104 @@ impl SplitMix64 {
     }
 }
 
-/// `min ½ xᵀPx + gᵀx` s.t. `lb ≤ x ≤ ub` and `cᵢ·x ≤ uᵢ`, with clarabel.
-fn solve_qp(
-    p: &DMatrix<f64>,
-    g: &DVector<f64>,
-    lb: &[f64],
-    ub: &[f64],
-    rows: &[(Vec<f64>, f64)],
-) -> std::result::Result<DVector<f64>, String> {
-    let n = g.len();
-    let m = rows.len();
-    // A = [I; −I; C], b = [ub; −lb; u]: A x + s = b, s ≥ 0
-    let mut a = DMatrix::zeros(2 * n + m, n);
-    for k in 0..n {
-        a[(k, k)] = 1.0;
-        a[(n + k, k)] = -1.0;
-    }
-    for (r, (c, _)) in rows.iter().enumerate() {
-        for k in 0..n {
-            a[(2 * n + r, k)] = c[k];
+/// Clarabel for the steps of one solve: `min ½ xᵀPx + gᵀx` s.t. `lb ≤ x ≤ ub` and
+/// `cᵢ·x ≤ uᵢ`. The solver is built once and its data updated for the next step (the
+/// sparsity is fixed: P's dense upper triangle, A = [I; −I; C] with C dense), until the
+/// number of rows changes.
+#[derive(Default)]
+struct QpWorkspace {
+    solver: Option<DefaultSolver<f64>>,
+    rows: usize,
+}
+
+impl QpWorkspace {
+    fn solve(
+        &mut self,
+        p: &DMatrix<f64>,
+        g: &DVector<f64>,
+        lb: &[f64],
+        ub: &[f64],
+        rows: &[(Vec<f64>, f64)],
+    ) -> std::result::Result<DVector<f64>, String> {
+        let n = g.len();
+        let m = rows.len();
+        let b: Vec<f64> = ub
+            .iter()
+            .copied()
+            .chain(lb.iter().map(|v| -v))
+            .chain(rows.iter().map(|r| r.1))
+            .collect();
+        // P's upper triangle, column by column
+        let p_vals: Vec<f64> = (0..n)
+            .flat_map(|c| (0..=c).map(move |r| (r, c)))
+            .map(|(r, c)| p[(r, c)])
+            .collect();
+        // A's columns: +1 at k, −1 at n + k, then the rows' coefficients
+        let a_vals: Vec<f64> = (0..n)
+            .flat_map(|k| {
+                [1.0, -1.0]
+                    .into_iter()
+                    .chain(rows.iter().map(move |r| r.0[k]))
+            })
+            .collect();
+        let reuse = self.solver.is_some() && self.rows == m;
+        if reuse {
+            let solver = self.solver.as_mut().expect("checked");
+            let upd = solver
+                .update_P(&p_vals)
+                .and_then(|_| solver.update_q(&g.as_slice().to_vec()))
+                .and_then(|_| solver.update_A(&a_vals))
+                .and_then(|_| solver.update_b(&b));
+            if let Err(e) = upd {
+                return Err(format!("clarabel data update: {e:?}"));
+            }
+        } else {
+            let mut colptr = vec![0];
+            let mut rowval = Vec::new();
+            for c in 0..n {
+                rowval.extend(0..=c);
+                colptr.push(rowval.len());
+            }
+            let pm = CscMatrix::new(n, n, colptr, rowval, p_vals);
+            let mut colptr = vec![0];
+            let mut rowval = Vec::new();
+            for k in 0..n {
+                rowval.push(k);
+                rowval.push(n + k);
+                rowval.extend((0..m).map(|r| 2 * n + r));
+                colptr.push(rowval.len());
+            }
+            let am = CscMatrix::new(2 * n + m, n, colptr, rowval, a_vals);
+            // a step of a few dozen variables: no equilibration (it would make data
+            // updates rescale) or presolve, tolerances well below what one step needs
+            let settings = DefaultSettingsBuilder::default()
+                .verbose(false)
+                .max_iter(100)
+                .equilibrate_enable(false)
+                .presolve_enable(false)
+                .input_sparse_dropzeros(false)
+                .tol_gap_abs(1e-7)
+                .tol_gap_rel(1e-7)
+                .tol_feas(1e-7)
+                .build()
+                .map_err(|e| format!("clarabel settings: {e}"))?;
+            let cones = [NonnegativeConeT(2 * n + m)];
+            let solver = DefaultSolver::new(&pm, g.as_slice(), &am, &b, &cones, settings)
+                .map_err(|e| format!("clarabel rejected the QP: {e}"))?;
+            self.solver = Some(solver);
+            self.rows = m;
         }
-    }
-    let b: Vec<f64> = ub
-        .iter()
-        .copied()
-        .chain(lb.iter().map(|v| -v))
-        .chain(rows.iter().map(|r| r.1))
-        .collect();
-    let settings = DefaultSettingsBuilder::default()
-        .verbose(false)
-        .max_iter(100)
-        .build()
-        .map_err(|e| format!("clarabel settings: {e}"))?;
-    let cones = [NonnegativeConeT(2 * n + m)];
-    let mut solver = DefaultSolver::new(
-        &dense_to_csc(p, true),
-        g.as_slice(),
-        &dense_to_csc(&a, false),
-        &b,
-        &cones,
-        settings,
-    )
-    .map_err(|e| format!("clarabel rejected the QP: {e}"))?;
-    solver.solve();
-    match solver.solution.status {
-        SolverStatus::Solved | SolverStatus::AlmostSolved => {
-            Ok(DVector::from_vec(solver.solution.x.clone()))
+        let solver = self.solver.as_mut().expect("set above");
+        solver.solve();
+        match solver.solution.status {
+            SolverStatus::Solved | SolverStatus::AlmostSolved => {
+                Ok(DVector::from_vec(solver.solution.x.clone()))
+            }
+            s => {
+                // a failed solve leaves the iterates anywhere: start afresh next time
+                self.solver = None;
+                Err(format!("clarabel: {s:?}"))
+            }
         }
-        s => Err(format!("clarabel: {s:?}")),
     }
 }
