@@ -465,6 +465,20 @@ pub struct Obstacles {
 impl Obstacles {
     /// Voxelises a [`PlanningScene`] (`voxel` metres, e.g. 0.01).
     pub fn from_scene(scene: &PlanningScene, voxel: f64) -> Result<Self> {
+        Self::from_scene_dilated(scene, voxel, 0.0)
+    }
+
+    /// [`Obstacles::from_scene`], with every scene point within `dilation` metres of a
+    /// target point counted as the target: a mask's boundary misses a ring of the
+    /// object's own pixels (mixed depth at the silhouette), which would otherwise stand
+    /// in the fingers' way as obstacles.
+    pub fn from_scene_dilated(scene: &PlanningScene, voxel: f64, dilation: f64) -> Result<Self> {
+        if !(dilation.is_finite() && dilation >= 0.0) {
+            return Err(Error::invalid_argument(
+                "dilation",
+                format!("must be a finite distance >= 0, got {dilation}"),
+            ));
+        }
         let mut is_target = vec![false; scene.points.len()];
         for &i in &scene.target_points {
             if let Some(t) = is_target.get_mut(i) {
@@ -488,6 +502,51 @@ impl Obstacles {
                     "scene.boxes",
                     format!("a box needs a finite pose and positive half extents, got {b:?}"),
                 ));
+            }
+        }
+        if dilation > 0.0 && !scene.target_points.is_empty() {
+            // target points hashed in cells of the dilation: a point's neighbours within
+            // it are in the 27 cells around its own
+            let cell = |p: &Point3<f64>| {
+                [
+                    (p.x / dilation).floor() as i64,
+                    (p.y / dilation).floor() as i64,
+                    (p.z / dilation).floor() as i64,
+                ]
+            };
+            let mut grid: HashMap<[i64; 3], Vec<Point3<f64>>> = HashMap::new();
+            for &i in &scene.target_points {
+                let p = scene.points[i];
+                if p.coords.iter().all(|v| v.is_finite()) {
+                    grid.entry(cell(&p)).or_default().push(p);
+                }
+            }
+            let (mut lo, mut hi) = (
+                Vector3::repeat(f64::INFINITY),
+                Vector3::repeat(f64::NEG_INFINITY),
+            );
+            for v in grid.values().flatten() {
+                lo = lo.inf(&v.coords);
+                hi = hi.sup(&v.coords);
+            }
+            let (lo, hi) = (
+                lo - Vector3::repeat(dilation),
+                hi + Vector3::repeat(dilation),
+            );
+            for (p, t) in scene.points.iter().zip(is_target.iter_mut()) {
+                let inside = (0..3).all(|k| p[k] >= lo[k] && p[k] <= hi[k]);
+                if *t || !inside {
+                    continue;
+                }
+                let c = cell(p);
+                *t = (-1..=1).any(|dx| {
+                    (-1..=1).any(|dy| {
+                        (-1..=1).any(|dz| {
+                            grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                                .is_some_and(|v| v.iter().any(|q| (q - p).norm() <= dilation))
+                        })
+                    })
+                });
             }
         }
         let pick = |want: bool| {
@@ -820,6 +879,13 @@ impl<'a> RobotCollider<'a> {
                 Some(b) if !b.name.is_empty() => format!("link {link} vs {}", b.name),
                 _ => format!("link {link} vs box {i}"),
             },
+            Obstacle::Cloud | Obstacle::Target => {
+                let p = hit.proximity.point_b;
+                format!(
+                    "link {link} vs {} near ({:.3}, {:.3}, {:.3})",
+                    hit.with, p.x, p.y, p.z
+                )
+            }
             other => format!("link {link} vs {other}"),
         }
     }

@@ -8,8 +8,10 @@
 //! 2. IK of the tcp at the grasp (from the current state, with restarts), then at the
 //!    pre-grasp (`pre_grasp_distance` back along the approach, from the grasp solution,
 //!    so both are on one branch); both symmetric jaw orientations are tried;
-//! 3. joint-limit margins at both; the whole robot, fingers open, against the scene
-//!    (boxes, cloud and target voxels, itself) at the pre-grasp;
+//! 3. joint-limit margins at both; the whole robot, the fingers open to the grasp's
+//!    width plus `opening_margin`, against the scene
+//!    (boxes, cloud and target voxels, itself) at the pre-grasp (scene points within
+//!    `target_dilation` of the target count as the target);
 //! 4. transit current → pre-grasp in joint space: the straight line if it is collision
 //!    free (checked every `transit_resolution` rad), else the path the IK takes with
 //!    collision velocity dampers, shortcut and checked the same way;
@@ -52,6 +54,9 @@ pub struct PlannerConfig {
     pub finger_joint: Option<String>,
     /// Widest opening, metres.
     pub max_width: f64,
+    /// The fingers open to the grasp's width plus this (at most `max_width`) before the
+    /// approach, metres.
+    pub opening_margin: f64,
     /// How far the fingertips reach past the tcp along the approach, metres: the tcp
     /// goes to `grasp point + (depth − fingertip_offset) · approach`.
     pub fingertip_offset: f64,
@@ -69,6 +74,9 @@ pub struct PlannerConfig {
     pub collision_margin: f64,
     /// Voxel size of the scene cloud, metres.
     pub voxel: f64,
+    /// Scene points this close to the target's count as the target (the mask's
+    /// boundary misses a ring of the object's pixels), metres.
+    pub target_dilation: f64,
     /// Fraction of each joint's velocity limit the trajectory uses.
     pub velocity_scale: f64,
     /// Joint acceleration limit, rad/s² (m/s²).
@@ -96,6 +104,7 @@ impl Default for PlannerConfig {
             end_effector_link: "tool0".into(),
             finger_joint: Some("left_finger_joint".into()),
             max_width: 0.085,
+            opening_margin: 0.02,
             fingertip_offset: 0.01,
             pre_grasp_distance: 0.10,
             lift_height: 0.10,
@@ -104,6 +113,7 @@ impl Default for PlannerConfig {
             joint_margin: 0.01,
             collision_margin: 0.003,
             voxel: 0.01,
+            target_dilation: 0.01,
             velocity_scale: 0.5,
             acceleration: 2.0,
             sample_dt: 0.02,
@@ -127,6 +137,7 @@ impl PlannerConfig {
         let pos = |v: f64| v.is_finite() && v > 0.0;
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let ok = pos(self.max_width)
+            && nonneg(self.opening_margin)
             && self.fingertip_offset.is_finite()
             && nonneg(self.pre_grasp_distance)
             && nonneg(self.lift_height)
@@ -135,6 +146,7 @@ impl PlannerConfig {
             && nonneg(self.joint_margin)
             && nonneg(self.collision_margin)
             && pos(self.voxel)
+            && nonneg(self.target_dilation)
             && pos(self.velocity_scale)
             && self.velocity_scale <= 1.0
             && pos(self.acceleration)
@@ -519,7 +531,7 @@ impl QpPlanner {
             Translation3::from(goal.translation.vector - approach * c.pre_grasp_distance),
             goal.rotation,
         );
-        let open = c.max_width;
+        let open = (grasp.width + c.opening_margin).min(c.max_width);
         let closed = (grasp.width - c.squeeze).max(0.0);
         let full = CheckOptions {
             max_distance: c.collision_margin,
@@ -858,7 +870,11 @@ impl Planner for QpPlanner {
             return Ok(GraspPlan::failed(PlanOutcome::NoGrasps, Vec::new()));
         }
         let collider = RobotCollider::new(&self.robot, &self.config.end_effector_link)?;
-        let obstacles = Obstacles::from_scene(request.scene, self.config.voxel)?;
+        let obstacles = Obstacles::from_scene_dilated(
+            request.scene,
+            self.config.voxel,
+            self.config.target_dilation,
+        )?;
         if let Some(hit) = collider.first_collision(
             self.checker.as_ref(),
             &q0,

@@ -288,3 +288,21 @@ fn parry_and_coal_agree() {
         "both kinds are covered"
     );
 }
+
+#[test]
+fn points_next_to_the_target_join_it_when_dilated() {
+    let scene = PlanningScene {
+        points: vec![
+            Point3::new(0.5, 0.0, 0.05),   // target
+            Point3::new(0.505, 0.0, 0.05), // 5 mm off: the mask's missed boundary
+            Point3::new(0.53, 0.0, 0.05),  // 3 cm off: a neighbour
+        ],
+        boxes: Vec::new(),
+        target_points: vec![0],
+    };
+    let plain = Obstacles::from_scene(&scene, 0.002).expect("valid");
+    assert_eq!((plain.target.len(), plain.cloud.len()), (1, 2));
+    let dilated = Obstacles::from_scene_dilated(&scene, 0.002, 0.01).expect("valid");
+    assert_eq!((dilated.target.len(), dilated.cloud.len()), (2, 1));
+    assert!(Obstacles::from_scene_dilated(&scene, 0.002, f64::NAN).is_err());
+}

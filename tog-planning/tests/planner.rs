@@ -358,15 +358,16 @@ fn trajectory_keeps_velocity_and_acceleration_limits() {
             .chain(&end.velocities)
             .all(|v| v.abs() < 1e-12)
     );
-    // the fingers open for the approach and close on the grasp
+    // the fingers open to the width plus the margin for the approach, close on the grasp
     let approach = traj
         .points
         .iter()
         .find(|p| p.phase == Phase::Approach)
         .expect("approach");
+    let open = 0.04 + planner.config().opening_margin;
     assert!(
-        (approach.gripper_width - 0.085).abs() < 1e-9,
-        "{}",
+        (approach.gripper_width - open).abs() < 1e-9,
+        "{} vs {open}",
         approach.gripper_width
     );
     let lift = traj

@@ -207,6 +207,16 @@ pub const PALETTE: [(&str, [u8; 3]); 9] = [
 /// The table's half extents; its top is the plane z = 0.
 pub const TABLE_HALF_EXTENTS: [f64; 3] = [0.5, 0.5, 0.025];
 
+/// Where the robot stands: `T_world←base` of the UR5e, on the table's edge at
+/// x = −0.45 m, facing +x (its ready pose holds the tool above the table's centre).
+/// The world frame is the table's: origin at the centre of its top, z up.
+pub fn robot_base_pose() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        nalgebra::Translation3::new(-0.45, 0.0, 0.0),
+        nalgebra::UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI),
+    )
+}
+
 /// Albedo of the table.
 pub const TABLE_COLOR: [u8; 3] = [165, 140, 105];
 
