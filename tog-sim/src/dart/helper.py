@@ -157,3 +157,47 @@ def settle(spec_json):
             "speeds": speeds,
         }
     )
+
+
+def _robot(urdf):
+    """A robot skeleton from URDF text, its root welded to the world."""
+    loader = dart.utils.DartLoader()
+    options = dart.utils.DartLoader.Options()
+    options.mDefaultRootJointType = dart.utils.DartLoader.RootJointType.FIXED
+    loader.setOptions(options)
+    skel = loader.parseSkeletonString(urdf, dart.common.Uri("file:///"))
+    if skel is None:
+        raise ValueError("DART could not parse the URDF")
+    return skel
+
+
+def robot_kinematics(spec_json):
+    """Loads a URDF robot (root welded), sets joint positions by name and returns its
+    degrees of freedom (name, limits, whether DART made it a mimic actuator) and the world
+    transforms of the asked links, row-major 4x4 each."""
+    spec = json.loads(spec_json)
+    skel = _robot(spec["urdf"])
+    dofs = []
+    for i in range(skel.getNumDofs()):
+        d = skel.getDof(i)
+        joint = skel.getJoint(d.getName())
+        dofs.append(
+            {
+                "name": d.getName(),
+                "lower": float(d.getPositionLowerLimit()),
+                "upper": float(d.getPositionUpperLimit()),
+                "velocity": float(d.getVelocityUpperLimit()),
+                "mimic": joint.getActuatorType() == dart.dynamics.ActuatorType.MIMIC,
+            }
+        )
+    poses = []
+    for q in spec["configurations"]:
+        for name, value in q.items():
+            skel.getDof(name).setPosition(float(value))
+        poses.append(
+            {
+                name: skel.getBodyNode(name).getWorldTransform().matrix().reshape(-1).tolist()
+                for name in spec["links"]
+            }
+        )
+    return json.dumps({"dofs": dofs, "poses": poses, "bodies": skel.getNumBodyNodes()})

@@ -15,6 +15,8 @@
 //! skips (with a message) when DART is missing, and fails instead when
 //! `TOG_REQUIRE_DART=1`, so CI cannot pass by skipping.
 
+pub mod robot;
+
 use std::ffi::CString;
 use std::path::PathBuf;
 
