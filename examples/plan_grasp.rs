@@ -27,16 +27,15 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use clap::Parser;
 use image::{Rgb, RgbImage};
-use tog::core::nalgebra::Vector3;
 use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
 use tog::guidance::{Cue, Guidance};
 use tog::planning::{
-    BoxObstacle, JointTrajectory, Phase, PlanOutcome, PlanRequest, Planner, PlanningScene,
-    QpPlanner, RejectReason, RobotState,
+    JointTrajectory, Phase, PlanOutcome, PlanRequest, Planner, PlanningScene, QpPlanner,
+    RejectReason, RobotState,
 };
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    SceneParams, TABLE_HALF_EXTENTS, TabletopScene, ViewParams, render, robot_base_pose,
+    SceneParams, TabletopScene, ViewParams, first_visible, render, robot_base_pose,
     sample_camera_pose, visible_center,
 };
 
@@ -238,37 +237,20 @@ fn main() -> Result<()> {
                 .with_context(|| format!("object {id} is not visible from this camera"))?
                 .0,
         ),
-        None => scene
-            .objects
-            .iter()
-            .find_map(|o| {
-                visible_center(&rendered.labels, o.id)
-                    .filter(|(_, n)| *n >= 400)
-                    .map(|(uv, _)| (o.id, uv))
-            })
+        None => first_visible(&scene, &rendered.labels, 400)
             .context("no object shows enough pixels to click on")?,
     };
     let target =
         ClickGuidance::default().locate(&frame, &Cue::pixel(f64::from(u), f64::from(v)))?;
     let grasps = AntipodalDetector::default().detect(&frame, &target)?;
 
-    let (_, table_pose) = scene.table();
-    let table = BoxObstacle::new(
-        "table",
-        base_to_world * table_pose,
-        Vector3::from(TABLE_HALF_EXTENTS),
-    );
-    let planning_scene = PlanningScene::from_frame(&frame, Some(&target.mask), vec![table])?;
+    let planning_scene = PlanningScene::from_frame(
+        &frame,
+        Some(&target.mask),
+        vec![scene.table_obstacle(&base_to_world)],
+    )?;
     let planner = QpPlanner::ur5e_2f85();
-    let state = RobotState {
-        joint_names: planner
-            .robot()
-            .dof_names()
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
-        positions: HOME.to_vec(),
-    };
+    let state = RobotState::of(planner.robot(), &HOME);
     let t0 = Instant::now();
     let plan = planner.plan(&PlanRequest {
         grasps: &grasps,

@@ -28,8 +28,8 @@ use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
 use tog::guidance::{Cue, Guidance};
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    SceneParams, TabletopScene, ViewParams, check_grasps, render, sample_camera_pose,
-    visible_center,
+    SceneParams, TabletopScene, ViewParams, check_grasps, first_visible, render,
+    sample_camera_pose, visible_center,
 };
 
 /// A grasp is on the target when its grasp point is this close to the target's surface.
@@ -146,14 +146,7 @@ fn main() -> Result<()> {
             ((f64::from(u), f64::from(v)), Some(id))
         }
         (None, None) => {
-            let (id, (u, v)) = scene
-                .objects
-                .iter()
-                .find_map(|o| {
-                    visible_center(&rendered.labels, o.id)
-                        .filter(|(_, n)| *n >= MIN_VISIBLE_PX)
-                        .map(|(uv, _)| (o.id, uv))
-                })
+            let (id, (u, v)) = first_visible(&scene, &rendered.labels, MIN_VISIBLE_PX)
                 .context("no object shows enough pixels to click on")?;
             ((f64::from(u), f64::from(v)), Some(id))
         }

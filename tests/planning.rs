@@ -8,13 +8,11 @@ use tog::core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
 use tog::guidance::{Cue, Guidance};
 use tog::planning::robot::Geometry;
-use tog::planning::{
-    BoxObstacle, GraspPlan, Phase, PlanRequest, Planner, PlanningScene, QpPlanner, RobotState,
-};
+use tog::planning::{GraspPlan, Phase, PlanRequest, Planner, PlanningScene, QpPlanner, RobotState};
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    SceneParams, TABLE_HALF_EXTENTS, TabletopScene, ViewParams, render, robot_base_pose,
-    sample_camera_pose, visible_center,
+    SceneParams, TabletopScene, ViewParams, first_visible, render, robot_base_pose,
+    sample_camera_pose,
 };
 
 const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
@@ -58,39 +56,21 @@ fn plan_seed(seed: u64) -> Episode {
     let base_to_world = robot_base_pose().inverse();
     let camera_to_base = base_to_world * camera;
     let frame = out.frame.clone().with_camera_to_base(camera_to_base);
-    let (id, (u, v)) = scene
-        .objects
-        .iter()
-        .find_map(|o| {
-            visible_center(&out.labels, o.id)
-                .filter(|(_, n)| *n >= 400)
-                .map(|(uv, _)| (o.id, uv))
-        })
-        .expect("some object is visible");
+    let (id, (u, v)) = first_visible(&scene, &out.labels, 400).expect("some object is visible");
     let target = ClickGuidance::default()
         .locate(&frame, &Cue::pixel(f64::from(u), f64::from(v)))
         .expect("click on a visible object");
     let grasps = AntipodalDetector::default()
         .detect(&frame, &target)
         .expect("valid target");
-    let (_, table_pose) = scene.table();
-    let table = BoxObstacle::new(
-        "table",
-        base_to_world * table_pose,
-        Vector3::from(TABLE_HALF_EXTENTS),
-    );
-    let planning_scene =
-        PlanningScene::from_frame(&frame, Some(&target.mask), vec![table]).expect("extrinsics");
+    let planning_scene = PlanningScene::from_frame(
+        &frame,
+        Some(&target.mask),
+        vec![scene.table_obstacle(&base_to_world)],
+    )
+    .expect("extrinsics");
     let planner = QpPlanner::ur5e_2f85();
-    let state = RobotState {
-        joint_names: planner
-            .robot()
-            .dof_names()
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
-        positions: HOME.to_vec(),
-    };
+    let state = RobotState::of(planner.robot(), &HOME);
     let plan = planner
         .plan(&PlanRequest {
             grasps: &grasps,

@@ -6,23 +6,15 @@ use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector, GraspSet};
 use tog::guidance::{Cue, Guidance};
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    SceneParams, TabletopScene, ViewParams, check_grasps, render, sample_camera_pose,
-    visible_center,
+    SceneParams, TabletopScene, ViewParams, check_grasps, first_visible, render,
+    sample_camera_pose, visible_center,
 };
 
 fn run(seed: u64) -> (usize, f64, f64) {
     let scene = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
     let camera = sample_camera_pose(seed, &ViewParams::default());
     let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("renders");
-    let (id, (u, v)) = scene
-        .objects
-        .iter()
-        .find_map(|o| {
-            visible_center(&out.labels, o.id)
-                .filter(|(_, n)| *n >= 400)
-                .map(|(uv, _)| (o.id, uv))
-        })
-        .expect("some object is visible");
+    let (id, (u, v)) = first_visible(&scene, &out.labels, 400).expect("some object is visible");
     let target = ClickGuidance::default()
         .locate(&out.frame, &Cue::pixel(f64::from(u), f64::from(v)))
         .expect("click on a visible object");

@@ -22,17 +22,7 @@ const HELPER_SOURCE: &str = include_str!("coal_helper.py");
 static HELPER: PyOnceLock<std::result::Result<Py<PyModule>, String>> = PyOnceLock::new();
 
 fn unavailable(reason: String) -> Error {
-    Error::Backend {
-        name: "coal".into(),
-        source: format!(
-            "{reason}; looked for a venv in {} (TOG_PYTHON_VENV, VIRTUAL_ENV, ./.venv, the workspace .venv). \
-             Create it with `scripts/setup-python.sh` (python3 -m venv .venv && .venv/bin/pip install \
-             coal==3.0.3, with the Python {} tog-planning was built against), or set TOG_PYTHON_VENV",
-            crate::python::candidates_text(),
-            crate::python::PYTHON_VERSION,
-        )
-        .into(),
-    }
+    crate::python::unavailable("coal", "coal==3.0.3", &reason)
 }
 
 fn helper(py: Python<'_>) -> Result<&Py<PyModule>> {

@@ -35,6 +35,17 @@ pub struct RobotState {
     pub positions: Vec<f64>,
 }
 
+impl RobotState {
+    /// `robot`'s state at `positions` (one per degree of freedom, in
+    /// [`RobotModel::dof_names`](crate::RobotModel::dof_names) order).
+    pub fn of(robot: &crate::RobotModel, positions: &[f64]) -> Self {
+        Self {
+            joint_names: robot.dof_names().iter().map(|s| s.to_string()).collect(),
+            positions: positions.to_vec(),
+        }
+    }
+}
+
 /// An obstacle box in the base frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BoxObstacle {

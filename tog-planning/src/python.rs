@@ -53,6 +53,22 @@ pub fn candidates_text() -> String {
         .join(", ")
 }
 
+/// The error for a package that cannot be imported: where the venv was looked for and
+/// how to make it (`install`: the pip arguments, e.g. `"coal==3.0.3"`).
+pub fn unavailable(package: &str, install: &str, reason: &str) -> tog_core::Error {
+    tog_core::Error::Backend {
+        name: package.into(),
+        source: format!(
+            "{reason}; looked for a venv in {} (TOG_PYTHON_VENV, VIRTUAL_ENV, ./.venv, the workspace .venv). \
+             Create it with `scripts/setup-python.sh` (python3 -m venv .venv && .venv/bin/pip install \
+             {install}, with the Python {PYTHON_VERSION} TOG was built against), or set TOG_PYTHON_VENV \
+             to a venv that has {package}",
+            candidates_text()
+        )
+        .into(),
+    }
+}
+
 /// Adds the found venv's site-packages to the interpreter (idempotent: `site` skips a
 /// directory already on the path).
 pub fn add_venv_site(py: Python<'_>) -> PyResult<Option<PathBuf>> {

@@ -15,11 +15,7 @@ const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
 const TARGET: [f64; 3] = [-0.3, -0.5, 0.05];
 
 fn state(q: &[f64]) -> RobotState {
-    let robot = RobotModel::ur5e_2f85();
-    RobotState {
-        joint_names: robot.dof_names().iter().map(|s| s.to_string()).collect(),
-        positions: q.to_vec(),
-    }
+    RobotState::of(&RobotModel::ur5e_2f85(), q)
 }
 
 /// A top-down grasp (approach −z, closing y) at `p`, base frame.

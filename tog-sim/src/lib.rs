@@ -42,7 +42,7 @@ pub use objects::{ObjectModel, Split, library, model, models_of};
 pub use render::{HAND_LABEL, RenderOutput, render, render_with_hand};
 pub use scene::{
     Primitive, SceneObject, SceneParams, TABLE_HALF_EXTENTS, TabletopScene, ViewParams,
-    robot_base_pose, sample_camera_pose, visible_center,
+    first_visible, robot_base_pose, sample_camera_pose, visible_center,
 };
 pub use sensor::{CapParams, SensorModel, cap_views};
 pub use shape::{ConvexHull, ObjectShape, Piece, PieceGeometry};

@@ -419,6 +419,33 @@ pub fn visible_center(labels: &tog_core::LabelImage, id: u16) -> Option<((u32, u
     Some((best, mask.count()))
 }
 
+/// The first object (in id order) showing at least `min_pixels`, and its visible centre
+/// (see [`visible_center`]): a default target for demos and tests.
+pub fn first_visible(
+    scene: &TabletopScene,
+    labels: &tog_core::LabelImage,
+    min_pixels: usize,
+) -> Option<(u16, (u32, u32))> {
+    scene.objects.iter().find_map(|o| {
+        visible_center(labels, o.id)
+            .filter(|(_, n)| *n >= min_pixels)
+            .map(|(uv, _)| (o.id, uv))
+    })
+}
+
+impl TabletopScene {
+    /// The table as a planning obstacle in the robot base frame (`world_to_base` =
+    /// `T_base←world`, e.g. `robot_base_pose().inverse()`).
+    pub fn table_obstacle(&self, world_to_base: &Isometry3<f64>) -> tog_planning::BoxObstacle {
+        let (_, pose) = self.table();
+        tog_planning::BoxObstacle::new(
+            "table",
+            world_to_base * pose,
+            Vector3::from(TABLE_HALF_EXTENTS),
+        )
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -43,17 +43,7 @@ pub struct DartInfo {
 pub use tog_planning::python::{PYTHON_VERSION, find_venv, venv_candidates};
 
 fn unavailable(reason: String) -> Error {
-    Error::Backend {
-        name: "dartpy".into(),
-        source: format!(
-            "{reason}; looked for a venv in {} (TOG_PYTHON_VENV, VIRTUAL_ENV, ./.venv, the workspace .venv). \
-             Create it with `scripts/setup-python.sh` (python3 -m venv .venv && .venv/bin/pip install \
-             dartpy==6.20.0 coal==3.0.3, with the Python {PYTHON_VERSION} tog-sim was built against), \
-             or set TOG_PYTHON_VENV to a venv that has dartpy 6.20",
-            tog_planning::python::candidates_text()
-        )
-        .into(),
-    }
+    tog_planning::python::unavailable("dartpy", "dartpy==6.20.0 coal==3.0.3", &reason)
 }
 
 fn helper(py: Python<'_>) -> Result<&Py<PyModule>> {
