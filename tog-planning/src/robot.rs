@@ -45,6 +45,8 @@ pub struct JointLimits {
     pub upper: f64,
     /// Largest speed (`+∞` when the URDF gives none).
     pub velocity: f64,
+    /// Largest force or torque, N or N·m (`+∞` when the URDF gives none).
+    pub effort: f64,
 }
 
 /// A joint copying another's motion.
@@ -307,6 +309,7 @@ impl RobotModel {
                     })?
             };
             let l = &u.limit;
+            let effort = |e: f64| if e > 0.0 { e } else { f64::INFINITY };
             let limits = match kind {
                 JointKind::Continuous => JointLimits {
                     lower: f64::NEG_INFINITY,
@@ -316,11 +319,13 @@ impl RobotModel {
                     } else {
                         f64::INFINITY
                     },
+                    effort: effort(l.effort),
                 },
                 JointKind::Fixed => JointLimits {
                     lower: 0.0,
                     upper: 0.0,
                     velocity: 0.0,
+                    effort: 0.0,
                 },
                 _ => {
                     if !(l.lower.is_finite() && l.upper.is_finite() && l.lower <= l.upper) {
@@ -337,6 +342,7 @@ impl RobotModel {
                         } else {
                             f64::INFINITY
                         },
+                        effort: effort(l.effort),
                     }
                 }
             };

@@ -41,7 +41,7 @@ pub enum CollisionDetector {
 }
 
 impl CollisionDetector {
-    fn as_str(self) -> &'static str {
+    pub(crate) fn as_str(self) -> &'static str {
         match self {
             CollisionDetector::Ode => "ode",
             CollisionDetector::Bullet => "bullet",
@@ -127,7 +127,7 @@ struct HelperReply {
 
 /// The DART description of an object: its pieces, mass properties (from parry: exact for
 /// convex pieces, where DART would use the bounding box), friction and pose.
-fn object_spec(o: &SceneObject, params: &SettleParams) -> serde_json::Value {
+pub(crate) fn object_spec(o: &SceneObject, params: &SettleParams) -> serde_json::Value {
     let parts: Vec<serde_json::Value> = o
         .shape
         .pieces
@@ -184,12 +184,12 @@ fn primitive_spec(p: &Primitive) -> serde_json::Value {
     }
 }
 
-fn row_major(iso: &Isometry3<f64>) -> Vec<f64> {
+pub(crate) fn row_major(iso: &Isometry3<f64>) -> Vec<f64> {
     let m = iso.to_homogeneous();
     (0..16).map(|i| m[(i / 4, i % 4)]).collect()
 }
 
-fn isometry_from_row_major(v: &[f64]) -> Result<Isometry3<f64>> {
+pub(crate) fn isometry_from_row_major(v: &[f64]) -> Result<Isometry3<f64>> {
     if v.len() != 16 || !v.iter().all(|x| x.is_finite()) {
         return Err(Error::Backend {
             name: "dartpy".into(),

@@ -14,6 +14,8 @@ pub mod ground_truth;
 pub mod hand;
 pub mod model_files;
 pub mod objects;
+#[cfg(feature = "dart")]
+pub mod pick;
 pub mod render;
 pub mod scene;
 pub mod sensor;
@@ -39,6 +41,8 @@ pub use ground_truth::{
 };
 pub use hand::{HandParams, HandPart, PointingHand};
 pub use objects::{ObjectModel, Split, library, model, models_of};
+#[cfg(feature = "dart")]
+pub use pick::{PickFrame, PickOutcome, PickParams, PickReport, execute_plan};
 pub use render::{HAND_LABEL, RenderOutput, render, render_with_hand};
 pub use scene::{
     Primitive, SceneObject, SceneParams, TABLE_HALF_EXTENTS, TabletopScene, ViewParams,

@@ -201,3 +201,151 @@ def robot_kinematics(spec_json):
             }
         )
     return json.dumps({"dofs": dofs, "poses": poses, "bodies": skel.getNumBodyNodes()})
+
+
+def _interp(times, rows, t):
+    """Linear interpolation of rows (one per time) at t, clamped to the ends."""
+    if t <= times[0]:
+        return np.asarray(rows[0])
+    if t >= times[-1]:
+        return np.asarray(rows[-1])
+    k = int(np.searchsorted(times, t, side="right")) - 1
+    u = (t - times[k]) / (times[k + 1] - times[k])
+    return (1.0 - u) * np.asarray(rows[k]) + u * np.asarray(rows[k + 1])
+
+
+def _body_owner(shape_frame):
+    node = shape_frame.asShapeNode()
+    return node.getBodyNodePtr() if node is not None else None
+
+
+def execute(spec_json):
+    """Runs a joint trajectory on the robot in a scene: velocity servos with position
+    feedback on every arm joint, force-limited servos on the fingers (both commanded to
+    the trajectory's opening), then holds the last waypoint for `hold_time`. Reports, per
+    phase, the robot's first contact with anything but the target, the objects' heights
+    over time, and what sits between the fingers at the end."""
+    spec = json.loads(spec_json)
+    world, skels = _world(spec)
+    r = spec["robot"]
+    robot = _robot(r["urdf"])
+    robot.getRootJoint().setTransformFromParentBodyNode(
+        dart.math.Isometry3(np.array(r["base_pose"]).reshape(4, 4))
+    )
+    for b in range(robot.getNumBodyNodes()):
+        body = robot.getBodyNode(b)
+        for k in range(body.getNumShapeNodes()):
+            node = body.getShapeNode(k)
+            dyn = node.getDynamicsAspect() or node.createDynamicsAspect()
+            dyn.setFrictionCoeff(r["friction"])
+            dyn.setRestitutionCoeff(0.0)
+    names = r["joint_names"]
+    dofs = [robot.getDof(n) for n in names]
+    fingers = [robot.getDof(n) for n in r["finger_joints"]]
+    finger_index = names.index(r["finger_joints"][0])
+    for d, q in zip(dofs, r["q0"]):
+        d.setPosition(float(q))
+    for f in fingers:
+        f.setPosition(float(r["q0"][finger_index]))
+    # every joint a servo; the mimic finger stays DART's mimic (the 2F-85's linkage keeps
+    # the fingers symmetric; two independent force-limited fingers drift together until
+    # one hits its stop) with a stiff coupling, and the driven finger squeezes with its
+    # force limit
+    mimic = fingers[1]
+    for d in dofs:
+        robot.getJoint(d.getName()).setActuatorType(dart.dynamics.ActuatorType.SERVO)
+    for d, limit in zip(dofs, r["effort"]):
+        d.setForceLowerLimit(-limit)
+        d.setForceUpperLimit(limit)
+    fingers[0].setForceLowerLimit(-r["finger_force"])
+    fingers[0].setForceUpperLimit(r["finger_force"])
+    mimic.setForceLowerLimit(-r["mimic_force"])
+    mimic.setForceUpperLimit(r["mimic_force"])
+    world.addSkeleton(robot)
+    traj = spec["trajectory"]
+    times = np.asarray(traj["times"])
+    phases = traj["phases"]
+    kp, kp_finger = r["kp"], r["kp_finger"]
+    dt = spec["dt"]
+    end = times[-1] + spec["hold_time"]
+    target = spec["target"]
+    base_body = robot.getBodyNode(0)
+    robot_bodies = {robot.getBodyNode(b).getName() for b in range(robot.getNumBodyNodes())}
+    target_body = skels[target].getBodyNode(0)
+    first_contact = {}
+    heights = []
+    record_every = max(1, int(spec.get("record_every", 20)))
+    frames = []
+    step = 0
+    t = 0.0
+    closing = False
+    z0 = [float(s.getBodyNode(0).getWorldTransform().translation()[2]) for s in skels]
+    while t < end:
+        q_des = _interp(times, traj["positions"], t)
+        v_des = _interp(times, traj["velocities"], t) if t <= times[-1] else np.zeros(len(names))
+        for i, d in enumerate(dofs):
+            if i == finger_index:
+                continue
+            d.setCommand(float(v_des[i] + kp * (q_des[i] - d.getPosition())))
+        if closing:
+            # from the close on, the finger closes until the object stops it and then
+            # squeezes with its force limit, as the real gripper does
+            fingers[0].setCommand(-r["close_speed"])
+        else:
+            fingers[0].setCommand(float(v_des[finger_index] + kp_finger * (q_des[finger_index] - fingers[0].getPosition())))
+        world.step()
+        t += dt
+        step += 1
+        k = min(int(np.searchsorted(times, t, side="right")) - 1, len(phases) - 1)
+        phase = phases[max(k, 0)] if t <= times[-1] else "hold"
+        closing = closing or phase == "close"
+        result = world.getLastCollisionResult()
+        for c in result.getContacts():
+            b1 = _body_owner(c.collisionObject1.getShapeFrame())
+            b2 = _body_owner(c.collisionObject2.getShapeFrame())
+            if b1 is None or b2 is None:
+                continue
+            n1, n2 = b1.getName(), b2.getName()
+            s1, s2 = b1.getSkeleton().getName(), b2.getSkeleton().getName()
+            if s1 == robot.getName() and s2 == robot.getName():
+                continue
+            if s2 == robot.getName():
+                n1, n2, s1, s2, b1, b2 = n2, n1, s2, s1, b2, b1
+            if s1 != robot.getName() or b1.getName() == base_body.getName():
+                continue
+            if b2.getName() == target_body.getName() and s2 == skels[target].getName():
+                continue
+            first_contact.setdefault(phase, {"link": n1, "with": s2, "time": t})
+        if step % record_every == 0:
+            frames.append(
+                {
+                    "time": t,
+                    "q": [d.getPosition() for d in dofs],
+                    "objects": [s.getBodyNode(0).getWorldTransform().matrix().reshape(-1).tolist() for s in skels],
+                }
+            )
+            heights.append([float(s.getBodyNode(0).getWorldTransform().translation()[2]) for s in skels])
+    # what is between the fingers: each object's contact with both finger bodies now
+    touching = {}
+    for c in world.getLastCollisionResult().getContacts():
+        b1 = _body_owner(c.collisionObject1.getShapeFrame())
+        b2 = _body_owner(c.collisionObject2.getShapeFrame())
+        if b1 is None or b2 is None:
+            continue
+        for a, b in ((b1, b2), (b2, b1)):
+            if a.getName() in r["finger_links"] and a.getSkeleton().getName() == robot.getName():
+                touching.setdefault(b.getSkeleton().getName(), set()).add(a.getName())
+    held = [i for i, s in enumerate(skels) if len(touching.get(s.getName(), ())) >= 2]
+    z1 = [float(s.getBodyNode(0).getWorldTransform().translation()[2]) for s in skels]
+    return json.dumps(
+        {
+            "time": t,
+            "first_contact": first_contact,
+            "z_start": z0,
+            "z_end": z1,
+            "z_max": np.max(np.asarray(heights), axis=0).tolist() if heights else z1,
+            "held": held,
+            "finger_positions": [f.getPosition() for f in fingers],
+            "frames": frames if spec.get("record", False) else [],
+        }
+    )

@@ -1,0 +1,395 @@
+//! Executing a grasp plan in DART (feature `dart`): the robot of the plan's URDF stands
+//! at `robot_base_pose` with its root welded, every arm joint a velocity servo with
+//! position feedback, both fingers force-limited servos squeezing with a safety factor
+//! over the weight the friction must carry; the trajectory runs up to the end of the
+//! lift (the retreat is not executed), then the arm holds still for `hold_time`. From
+//! the close on, the driven finger closes until the object stops it and squeezes with
+//! its force limit; the other follows through DART's mimic coupling (the 2F-85's
+//! linkage: two independent force-limited fingers drift together until one hits its
+//! stop).
+//!
+//! [`PickOutcome`] classifies what happened: the target lifted at least `lift_height`
+//! above where it lay and between both fingers at the end is a success; another object
+//! held that way is [`PickOutcome::WrongObject`]; the robot touching anything but the
+//! target (or the base its table) before the close is
+//! [`PickOutcome::CollisionDuringApproach`]; a target that rose and fell back is
+//! [`PickOutcome::Slipped`]; one that never rose is [`PickOutcome::Missed`].
+
+use std::collections::BTreeMap;
+
+use nalgebra::Isometry3;
+use serde::{Deserialize, Serialize};
+use tog_core::{Error, Result};
+use tog_planning::{GraspPlan, Phase, RobotModel};
+
+use crate::clutter::{SettleParams, object_spec, row_major};
+use crate::dart::call_json;
+use crate::scene::{TABLE_HALF_EXTENTS, TabletopScene};
+
+/// Settings of [`execute_plan`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PickParams {
+    /// The world: time step (1 ms), collision detector, table friction, objects' rolling
+    /// resistance (as the scene was settled with).
+    pub world: SettleParams,
+    /// Friction of the robot's shapes (fingers included); DART takes a pair's minimum.
+    pub finger_friction: f64,
+    /// Squeeze force per finger = this × m·g / (2 μ), clamped to the finger's range.
+    pub squeeze_safety: f64,
+    /// Smallest and largest squeeze force per finger, N (the 2F-85 reaches 235 N).
+    pub finger_force_range: (f64, f64),
+    /// Position feedback of the arm servos, 1/s.
+    pub kp: f64,
+    /// Position feedback of the finger servos while they open, 1/s.
+    pub kp_finger: f64,
+    /// From the close on, each finger closes at this speed until the object stops it
+    /// and then squeezes with its force limit, m/s.
+    pub close_speed: f64,
+    /// Hold after the lift, seconds.
+    pub hold_time: f64,
+    /// The target must rise this much, metres.
+    pub lift_height: f64,
+    /// Keep the joint and object poses every this many steps (for recordings).
+    pub record_every: usize,
+    /// Return those poses.
+    pub record: bool,
+}
+
+impl Default for PickParams {
+    fn default() -> Self {
+        Self {
+            world: SettleParams::default(),
+            finger_friction: 1.0,
+            squeeze_safety: 5.0,
+            finger_force_range: (20.0, 235.0),
+            kp: 10.0,
+            kp_finger: 20.0,
+            close_speed: 0.05,
+            hold_time: 1.0,
+            lift_height: 0.10,
+            record_every: 20,
+            record: false,
+        }
+    }
+}
+
+/// How an episode ended.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case", tag = "class")]
+#[non_exhaustive]
+pub enum PickOutcome {
+    /// The target is lifted and held.
+    Success,
+    /// The detector returned no grasp.
+    NoGrasp,
+    /// The planner found no feasible grasp.
+    NoFeasiblePlan,
+    /// The robot hit something other than the target before closing.
+    CollisionDuringApproach {
+        /// The robot link.
+        link: String,
+        /// What it hit (`"table"`, `"object_3"`).
+        with: String,
+    },
+    /// The fingers closed without lifting the target.
+    Missed,
+    /// The target rose (at least half the lift height) but ended lower than the lift
+    /// height or out of the fingers.
+    Slipped,
+    /// Another object was lifted and is held.
+    WrongObject {
+        /// Its id.
+        id: u16,
+    },
+}
+
+impl PickOutcome {
+    /// A short class name (`"success"`, `"slipped"`, …) for tables.
+    pub fn class(&self) -> &'static str {
+        match self {
+            PickOutcome::Success => "success",
+            PickOutcome::NoGrasp => "no_grasp",
+            PickOutcome::NoFeasiblePlan => "no_feasible_plan",
+            PickOutcome::CollisionDuringApproach { .. } => "collision_during_approach",
+            PickOutcome::Missed => "missed",
+            PickOutcome::Slipped => "slipped",
+            PickOutcome::WrongObject { .. } => "wrong_object",
+        }
+    }
+}
+
+/// Joint and object poses at one instant of an episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PickFrame {
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// Joint positions, in the trajectory's joint order.
+    pub q: Vec<f64>,
+    /// `T_world←object`, by object index.
+    pub objects: Vec<Isometry3<f64>>,
+}
+
+/// What [`execute_plan`] measured.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PickReport {
+    /// The class.
+    pub outcome: PickOutcome,
+    /// How far the target rose by the end, metres.
+    pub target_lift: f64,
+    /// How far it rose at most, metres.
+    pub target_max_lift: f64,
+    /// Objects touching both fingers at the end.
+    pub held: Vec<u16>,
+    /// The squeeze force used per finger, N.
+    pub finger_force: f64,
+    /// Simulated seconds.
+    pub sim_time: f64,
+    /// Both finger joints at the end (each 0 = closed on the centre line), metres.
+    pub finger_positions: Vec<f64>,
+    /// The robot's first contact with something other than the target, per phase.
+    pub contacts: BTreeMap<String, (String, String)>,
+    /// Poses over time, when [`PickParams::record`] was set.
+    pub frames: Vec<PickFrame>,
+}
+
+#[derive(Deserialize)]
+struct Contact {
+    link: String,
+    with: String,
+}
+
+#[derive(Deserialize)]
+struct Reply {
+    time: f64,
+    first_contact: BTreeMap<String, Contact>,
+    z_start: Vec<f64>,
+    z_end: Vec<f64>,
+    z_max: Vec<f64>,
+    held: Vec<usize>,
+    finger_positions: Vec<f64>,
+    frames: Vec<ReplyFrame>,
+}
+
+#[derive(Deserialize)]
+struct ReplyFrame {
+    time: f64,
+    q: Vec<f64>,
+    objects: Vec<Vec<f64>>,
+}
+
+fn phase_name(p: Phase) -> &'static str {
+    match p {
+        Phase::ToPreGrasp => "to_pre_grasp",
+        Phase::Approach => "approach",
+        Phase::Close => "close",
+        Phase::Lift => "lift",
+        Phase::Retreat => "retreat",
+        _ => "other",
+    }
+}
+
+/// Runs `plan` in DART on `scene` (settled, world frame) with the robot at `base`
+/// (`T_world←base`) and reports the outcome for target `target`. A plan without a
+/// trajectory is [`PickOutcome::NoFeasiblePlan`] without simulating.
+pub fn execute_plan(
+    scene: &TabletopScene,
+    target: u16,
+    plan: &GraspPlan,
+    robot: &RobotModel,
+    urdf: &str,
+    base: &Isometry3<f64>,
+    params: &PickParams,
+) -> Result<PickReport> {
+    let Some(traj) = &plan.trajectory else {
+        return Ok(PickReport {
+            outcome: PickOutcome::NoFeasiblePlan,
+            target_lift: 0.0,
+            target_max_lift: 0.0,
+            held: Vec::new(),
+            finger_force: 0.0,
+            sim_time: 0.0,
+            finger_positions: Vec::new(),
+            contacts: BTreeMap::new(),
+            frames: Vec::new(),
+        });
+    };
+    let Some(t) = scene.objects.iter().position(|o| o.id == target) else {
+        return Err(Error::invalid_argument(
+            "target",
+            format!(
+                "the scene has no object {target} (ids 0..{})",
+                scene.objects.len()
+            ),
+        ));
+    };
+    // up to the end of the lift; the retreat is not executed
+    let points: Vec<_> = traj
+        .points
+        .iter()
+        .filter(|p| p.phase != Phase::Retreat)
+        .collect();
+    if points.len() < 2 {
+        return Err(Error::invalid_argument(
+            "plan",
+            "the trajectory needs at least two waypoints before the retreat",
+        ));
+    }
+    let names: Vec<&str> = traj.joint_names.iter().map(String::as_str).collect();
+    if names != robot.dof_names() {
+        return Err(Error::invalid_argument(
+            "plan",
+            format!(
+                "the trajectory's joints {names:?} are not the robot's {:?}",
+                robot.dof_names()
+            ),
+        ));
+    }
+    let finger = robot
+        .joints()
+        .iter()
+        .find(|j| j.mimic.is_some())
+        .and_then(|mimic| {
+            let src = mimic.mimic.map(|m| m.dof)?;
+            Some((src, mimic.name.clone()))
+        });
+    let Some((finger_dof, mimic_name)) = finger else {
+        return Err(Error::invalid_argument(
+            "robot",
+            "execution needs a gripper with a mimic finger (the 2F-85 of the shipped URDF)",
+        ));
+    };
+    let finger_name = names[finger_dof].to_string();
+    let finger_links: Vec<String> = robot
+        .joints()
+        .iter()
+        .filter(|j| j.name == finger_name || j.name == mimic_name)
+        .map(|j| robot.links()[j.child].name.clone())
+        .collect();
+    let objects: Vec<serde_json::Value> = scene
+        .objects
+        .iter()
+        .map(|o| object_spec(o, &params.world))
+        .collect();
+    let mass = objects[t]["mass"].as_f64().unwrap_or(0.1);
+    let mu = objects[t]["friction"]
+        .as_f64()
+        .unwrap_or(params.world.friction)
+        .min(params.finger_friction);
+    let (fmin, fmax) = params.finger_force_range;
+    let finger_force = (params.squeeze_safety * mass * 9.81 / (2.0 * mu)).clamp(fmin, fmax);
+    let effort: Vec<f64> = robot
+        .dof_names()
+        .iter()
+        .map(|n| {
+            robot
+                .joints()
+                .iter()
+                .find(|j| j.name == *n)
+                .map_or(100.0, |j| j.limits.effort.clamp(1.0, 1e4))
+        })
+        .collect();
+    let spec = serde_json::json!({
+        "dt": params.world.dt,
+        "gravity": -9.81,
+        "table": {"half_extents": TABLE_HALF_EXTENTS, "friction": params.world.table_friction},
+        "rolling_time": params.world.rolling_time,
+        "detector": params.world.collision_detector.as_str(),
+        "objects": objects,
+        "robot": {
+            "urdf": urdf,
+            "base_pose": row_major(base),
+            "joint_names": names,
+            "finger_joints": [finger_name, mimic_name],
+            "finger_links": finger_links,
+            "q0": points[0].positions,
+            "effort": effort,
+            "finger_force": finger_force,
+            "mimic_force": 10.0 * fmax,
+            "friction": params.finger_friction,
+            "kp": params.kp,
+            "kp_finger": params.kp_finger,
+            "close_speed": params.close_speed,
+        },
+        "trajectory": {
+            "times": points.iter().map(|p| p.time).collect::<Vec<_>>(),
+            "positions": points.iter().map(|p| &p.positions).collect::<Vec<_>>(),
+            "velocities": points.iter().map(|p| &p.velocities).collect::<Vec<_>>(),
+            "phases": points.iter().map(|p| phase_name(p.phase)).collect::<Vec<_>>(),
+        },
+        "target": t,
+        "hold_time": params.hold_time,
+        "record_every": params.record_every,
+        "record": params.record,
+    });
+    let raw = call_json("execute", &spec.to_string())?;
+    let reply: Reply = serde_json::from_str(&raw).map_err(|e| Error::Backend {
+        name: "dartpy".into(),
+        source: format!("unreadable reply from the DART helper: {e}").into(),
+    })?;
+    let n = scene.objects.len();
+    if reply.z_start.len() != n || reply.z_end.len() != n || reply.z_max.len() != n {
+        return Err(Error::Backend {
+            name: "dartpy".into(),
+            source: format!(
+                "DART reported heights of {} objects, not {n}",
+                reply.z_end.len()
+            )
+            .into(),
+        });
+    }
+    let lift = |i: usize| reply.z_end[i] - reply.z_start[i];
+    let held: Vec<u16> = reply.held.iter().map(|&i| scene.objects[i].id).collect();
+    let contacts: BTreeMap<String, (String, String)> = reply
+        .first_contact
+        .into_iter()
+        .map(|(k, c)| (k, (c.link, c.with)))
+        .collect();
+    let before_close = ["to_pre_grasp", "approach"]
+        .iter()
+        .find_map(|p| contacts.get(*p));
+    let outcome = if lift(t) >= params.lift_height && reply.held.contains(&t) {
+        PickOutcome::Success
+    } else if let Some(i) =
+        (0..n).find(|&i| i != t && lift(i) >= params.lift_height && reply.held.contains(&i))
+    {
+        PickOutcome::WrongObject {
+            id: scene.objects[i].id,
+        }
+    } else if let Some((link, with)) = before_close {
+        PickOutcome::CollisionDuringApproach {
+            link: link.clone(),
+            with: with.clone(),
+        }
+    } else if reply.z_max[t] - reply.z_start[t] >= params.lift_height / 2.0 {
+        PickOutcome::Slipped
+    } else {
+        PickOutcome::Missed
+    };
+    let frames = reply
+        .frames
+        .into_iter()
+        .map(|f| {
+            Ok(PickFrame {
+                time: f.time,
+                q: f.q,
+                objects: f
+                    .objects
+                    .iter()
+                    .map(|m| crate::clutter::isometry_from_row_major(m))
+                    .collect::<Result<_>>()?,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    Ok(PickReport {
+        outcome,
+        target_lift: lift(t),
+        target_max_lift: reply.z_max[t] - reply.z_start[t],
+        held,
+        finger_force,
+        sim_time: reply.time,
+        finger_positions: reply.finger_positions,
+        contacts,
+        frames,
+    })
+}
