@@ -2,58 +2,22 @@
 //! plan without a trajectory is an outcome, and lifting another object than the target
 //! is a failure (`WrongObject`).
 
-use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
-use tog::guidance::{Cue, Guidance};
+mod common;
+
+use common::plan_seed;
 use tog::planning::{
-    GraspPlan, ParryChecker, PlanOutcome, PlanRequest, Planner, PlannerConfig, PlanningScene,
-    QpPlanner, RobotModel, RobotState, UR5E_2F85_URDF,
+    GraspPlan, ParryChecker, PlanOutcome, PlannerConfig, QpPlanner, RobotModel, UR5E_2F85_URDF,
 };
-use tog::plugins::ClickGuidance;
-use tog::sim::{
-    PickOutcome, PickParams, SceneParams, TabletopScene, ViewParams, dart_or_skip, execute_plan,
-    first_visible, render, robot_base_pose, sample_camera_pose,
-};
+use tog::sim::{PickOutcome, PickParams, dart_or_skip, execute_plan, robot_base_pose};
 
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
-
-/// Scene `seed`, its first well visible object clicked, grasps detected and planned.
-fn plan(seed: u64) -> (TabletopScene, u16, GraspPlan) {
-    let scene = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
-    let camera = sample_camera_pose(seed, &ViewParams::default());
-    let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("renders");
-    let world_to_base = robot_base_pose().inverse();
-    let camera_to_base = world_to_base * camera;
-    let frame = out.frame.clone().with_camera_to_base(camera_to_base);
-    let (id, (u, v)) = first_visible(&scene, &out.labels, 400).expect("some object is visible");
-    let target = ClickGuidance::default()
-        .locate(&frame, &Cue::pixel(f64::from(u), f64::from(v)))
-        .expect("click on a visible object");
-    let grasps = AntipodalDetector::default()
-        .detect(&frame, &target)
-        .expect("valid target");
-    let planning_scene = PlanningScene::from_frame(
-        &frame,
-        Some(&target.mask),
-        vec![scene.table_obstacle(&world_to_base)],
-    )
-    .expect("extrinsics");
-    // lift 15 cm: the success line is 10 cm and a held object settles a little in the
-    // fingers
+/// Lift 15 cm: the success line is 10 cm and a held object settles a little in the
+/// fingers.
+fn planner() -> QpPlanner {
     let config = PlannerConfig {
         lift_height: 0.15,
         ..PlannerConfig::default()
     };
-    let planner = QpPlanner::new(RobotModel::ur5e_2f85(), config, Box::new(ParryChecker))
-        .expect("valid settings");
-    let plan = planner
-        .plan(&PlanRequest {
-            grasps: &grasps,
-            camera_to_base: &camera_to_base,
-            state: &RobotState::of(planner.robot(), &HOME),
-            scene: &planning_scene,
-        })
-        .expect("a valid request");
-    (scene, id, plan)
+    QpPlanner::new(RobotModel::ur5e_2f85(), config, Box::new(ParryChecker)).expect("valid settings")
 }
 
 #[test]
@@ -63,7 +27,8 @@ fn planned_picks_lift_their_target_and_other_targets_count_as_wrong() {
     }
     let robot = RobotModel::ur5e_2f85();
     let params = PickParams::default();
-    let (scene, id, plan) = plan(4);
+    let ep = plan_seed(4, &planner());
+    let (scene, id, plan) = (ep.scene, ep.target, ep.plan);
     assert!(plan.is_planned(), "{:?}", plan.rejections);
     let report = execute_plan(
         &scene,

@@ -3,19 +3,14 @@
 //! scene's exact geometry: every waypoint of a planned trajectory keeps the robot clear
 //! of the table and of every object but the target, which is lifted from above.
 
+mod common;
+
+use common::plan_seed;
 use tog::core::geometry::to_parry_pose;
 use tog::core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
-use tog::guidance::{Cue, Guidance};
 use tog::planning::robot::Geometry;
-use tog::planning::{GraspPlan, Phase, PlanRequest, Planner, PlanningScene, QpPlanner, RobotState};
-use tog::plugins::ClickGuidance;
-use tog::sim::{
-    SceneParams, TabletopScene, ViewParams, first_visible, render, robot_base_pose,
-    sample_camera_pose,
-};
-
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+use tog::planning::{Phase, QpPlanner};
+use tog::sim::robot_base_pose;
 
 fn parry_shape(g: &Geometry) -> (parry3d_f64::shape::SharedShape, Isometry3<f64>) {
     use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, SharedShape};
@@ -43,49 +38,6 @@ fn parry_shape(g: &Geometry) -> (parry3d_f64::shape::SharedShape, Isometry3<f64>
     }
 }
 
-struct Episode {
-    scene: TabletopScene,
-    target: u16,
-    plan: GraspPlan,
-}
-
-fn plan_seed(seed: u64) -> Episode {
-    let scene = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
-    let camera = sample_camera_pose(seed, &ViewParams::default());
-    let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("renders");
-    let base_to_world = robot_base_pose().inverse();
-    let camera_to_base = base_to_world * camera;
-    let frame = out.frame.clone().with_camera_to_base(camera_to_base);
-    let (id, (u, v)) = first_visible(&scene, &out.labels, 400).expect("some object is visible");
-    let target = ClickGuidance::default()
-        .locate(&frame, &Cue::pixel(f64::from(u), f64::from(v)))
-        .expect("click on a visible object");
-    let grasps = AntipodalDetector::default()
-        .detect(&frame, &target)
-        .expect("valid target");
-    let planning_scene = PlanningScene::from_frame(
-        &frame,
-        Some(&target.mask),
-        vec![scene.table_obstacle(&base_to_world)],
-    )
-    .expect("extrinsics");
-    let planner = QpPlanner::ur5e_2f85();
-    let state = RobotState::of(planner.robot(), &HOME);
-    let plan = planner
-        .plan(&PlanRequest {
-            grasps: &grasps,
-            camera_to_base: &camera_to_base,
-            state: &state,
-            scene: &planning_scene,
-        })
-        .expect("a valid request");
-    Episode {
-        scene,
-        target: id,
-        plan,
-    }
-}
-
 #[test]
 fn planned_picks_clear_the_exact_scene() {
     let planner = QpPlanner::ur5e_2f85();
@@ -95,7 +47,7 @@ fn planned_picks_clear_the_exact_scene() {
     let seeds = 0..9u64;
     let n = seeds.clone().count();
     for seed in seeds {
-        let ep = plan_seed(seed);
+        let ep = plan_seed(seed, &planner);
         let Some(traj) = &ep.plan.trajectory else {
             assert!(
                 !ep.plan.rejections.is_empty(),
