@@ -35,7 +35,7 @@ use tog::core::nalgebra::Isometry3;
 use tog::planning::{IkConfig, PlannerConfig, QpIk, RobotModel, SolveOptions, ik::pose_error};
 
 /// The ready pose every solve starts from (elbow up, tool down).
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog::planning::UR5E_READY;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -301,11 +301,7 @@ fn chart(rows: &[Row], path: &std::path::Path) -> Result<()> {
     let mmax = medians.iter().copied().fold(0.0, f64::max);
     panel(&mut img, 0, "SUCCESS %", &rates, 100.0);
     panel(&mut img, 400, "MEDIAN MS", &medians, mmax);
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    img.save(path)?;
-    Ok(())
+    common::save_png(&img, path)
 }
 
 fn main() -> Result<()> {

@@ -44,7 +44,7 @@ use tog::sim::{
     execute_plan, generate_settled, render, robot_base_pose, sample_camera_pose, visible_center,
 };
 
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog::planning::UR5E_READY;
 const SPLITS: [Split; 3] = [Split::Seen, Split::Similar, Split::Novel];
 
 #[derive(Parser, Debug)]
@@ -175,11 +175,7 @@ fn chart(
             common::draw_text(&mut img, x, base + 8 + 10 * k as i64, part, [0, 0, 0], 1);
         }
     }
-    if let Some(d) = path.parent() {
-        std::fs::create_dir_all(d)?;
-    }
-    img.save(path)?;
-    Ok(())
+    common::save_png(&img, path)
 }
 
 fn main() -> Result<()> {

@@ -46,7 +46,7 @@ use tog::sim::{
 };
 
 /// The UR5e's ready pose (elbow up, tool down over the table's centre).
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog::planning::UR5E_READY;
 
 #[derive(Parser, Debug)]
 #[command(about = "Cue → target → TOGNet grasps → plan → pick in DART")]

@@ -40,7 +40,7 @@ use tog::sim::{
 };
 
 /// The UR5e's ready pose (elbow up, tool down over the table's centre).
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog::planning::UR5E_READY;
 
 #[derive(Parser, Debug)]
 #[command(about = "Click an object, detect grasps, plan the pick")]
@@ -59,15 +59,9 @@ struct Args {
     out: PathBuf,
 }
 
-fn phase_name(p: Phase) -> &'static str {
-    match p {
-        Phase::ToPreGrasp => "to-pre-grasp",
-        Phase::Approach => "approach",
-        Phase::Close => "close",
-        Phase::Lift => "lift",
-        Phase::Retreat => "retreat",
-        _ => "other",
-    }
+/// The phase's name as the CSV and the legend write it (`to-pre-grasp`).
+fn phase_name(p: Phase) -> String {
+    p.as_str().replace('_', "-")
 }
 
 fn reason_name(r: &RejectReason) -> String {
@@ -212,11 +206,7 @@ fn plot(traj: &JointTrajectory, path: &std::path::Path) -> Result<()> {
         common::draw_text(&mut img, px + 18, 498, &name, [0, 0, 0], 1);
         px += 18 + 6 * name.len() as i64 + 20;
     }
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    img.save(path)?;
-    Ok(())
+    common::save_png(&img, path)
 }
 
 fn main() -> Result<()> {
@@ -286,7 +276,7 @@ fn main() -> Result<()> {
     if let Some(traj) = &plan.trajectory {
         duration = traj.points.last().map_or(0.0, |p| p.time);
         waypoints = traj.points.len();
-        let mut by_phase: BTreeMap<&str, (f64, f64)> = BTreeMap::new();
+        let mut by_phase: BTreeMap<String, (f64, f64)> = BTreeMap::new();
         for w in traj.points.windows(2) {
             let e = by_phase
                 .entry(phase_name(w[1].phase))

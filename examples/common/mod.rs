@@ -110,6 +110,15 @@ fn glyph(c: char) -> [u8; 7] {
     }
 }
 
+/// Saves a picture, creating its folder.
+pub fn save_png(img: &image::RgbImage, path: &std::path::Path) -> anyhow::Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    img.save(path)?;
+    Ok(())
+}
+
 /// Draws `text` with its top-left corner at (x, y), `scale` pixels per font pixel.
 pub fn draw_text(
     img: &mut image::RgbImage,

@@ -11,7 +11,7 @@ use tog::sim::{
 };
 
 /// The UR5e's ready pose.
-pub const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+pub const HOME: [f64; 7] = tog::planning::UR5E_READY;
 
 /// A scene, the clicked object and its plan.
 pub struct Episode {

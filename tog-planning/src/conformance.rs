@@ -56,7 +56,7 @@ impl PlannerFixture {
     /// looking down, and a top-down grasp on a 5 cm block in front of the robot.
     pub fn ur5e_2f85() -> Self {
         let robot = RobotModel::ur5e_2f85();
-        let state = RobotState::of(&robot, &[0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0]);
+        let state = RobotState::of(&robot, &crate::robot::UR5E_READY);
         // camera looking straight down (z_cam = −z_base) from 0.6 m above the block
         let rot = nalgebra::UnitQuaternion::from_rotation_matrix(
             &nalgebra::Rotation3::from_matrix(&Matrix3::from_columns(&[

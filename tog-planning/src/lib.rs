@@ -26,5 +26,5 @@ pub use planner::{
 pub use qp_planner::{PlannerConfig, QpPlanner};
 pub use robot::{
     Collision, Geometry, Joint, JointKind, JointLimits, Link, LinkPoses, Mimic, RobotModel,
-    UR5E_2F85_URDF,
+    UR5E_2F85_URDF, UR5E_READY,
 };

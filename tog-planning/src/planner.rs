@@ -162,6 +162,19 @@ pub enum Phase {
     Retreat,
 }
 
+impl Phase {
+    /// A stable snake-case name (`"to_pre_grasp"`, `"approach"`, …) for logs and files.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Phase::ToPreGrasp => "to_pre_grasp",
+            Phase::Approach => "approach",
+            Phase::Close => "close",
+            Phase::Lift => "lift",
+            Phase::Retreat => "retreat",
+        }
+    }
+}
+
 /// One waypoint of a joint trajectory.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TrajectoryPoint {

@@ -23,6 +23,10 @@ use tog_core::{Error, Result};
 /// The embedded UR5e + Robotiq 2F-85 description.
 pub const UR5E_2F85_URDF: &str = include_str!("../assets/ur5e_2f85.urdf");
 
+/// The shipped robot's ready pose (elbow up, tool pointing down, fingers closed), one
+/// value per degree of freedom: the start of our examples, tests and benchmarks.
+pub const UR5E_READY: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+
 /// How a joint moves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JointKind {

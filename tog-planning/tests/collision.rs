@@ -10,7 +10,7 @@ use tog_planning::{
     RobotCollider, RobotModel, ShapeQuery, VoxelCloud,
 };
 
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog_planning::UR5E_READY;
 
 fn random_shape(rng: &mut ChaCha8Rng) -> Geometry {
     let r = |rng: &mut ChaCha8Rng| rng.random_range(0.01..0.08);

@@ -9,7 +9,7 @@ use tog_planning::RobotModel;
 use tog_planning::ik::{IkConfig, IkOutcome, QpIk};
 
 /// A usual ready pose of the arm (elbow up, tool pointing down), finger closed.
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog_planning::UR5E_READY;
 
 fn random_reachable(rng: &mut ChaCha8Rng, robot: &RobotModel) -> (Vec<f64>, Isometry3<f64>) {
     // within ±1 rad of home on every arm joint: the same IK branch, as a planner asks

@@ -11,7 +11,7 @@ use tog_planning::{
     RobotState, ShapeQuery, frame_extrinsics,
 };
 
-const HOME: [f64; 7] = [0.0, -1.57, 1.57, -1.57, -1.57, 0.0, 0.0];
+const HOME: [f64; 7] = tog_planning::UR5E_READY;
 const TARGET: [f64; 3] = [-0.3, -0.5, 0.05];
 
 fn state(q: &[f64]) -> RobotState {

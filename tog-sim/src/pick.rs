@@ -178,17 +178,6 @@ struct ReplyFrame {
     objects: Vec<Vec<f64>>,
 }
 
-fn phase_name(p: Phase) -> &'static str {
-    match p {
-        Phase::ToPreGrasp => "to_pre_grasp",
-        Phase::Approach => "approach",
-        Phase::Close => "close",
-        Phase::Lift => "lift",
-        Phase::Retreat => "retreat",
-        _ => "other",
-    }
-}
-
 /// Runs `plan` in DART on `scene` (settled, world frame) with the robot at `base`
 /// (`T_world←base`) and reports the outcome for target `target`. A plan without a
 /// trajectory is [`PickOutcome::NoFeasiblePlan`] without simulating.
@@ -315,7 +304,7 @@ pub fn execute_plan(
             "times": points.iter().map(|p| p.time).collect::<Vec<_>>(),
             "positions": points.iter().map(|p| &p.positions).collect::<Vec<_>>(),
             "velocities": points.iter().map(|p| &p.velocities).collect::<Vec<_>>(),
-            "phases": points.iter().map(|p| phase_name(p.phase)).collect::<Vec<_>>(),
+            "phases": points.iter().map(|p| p.phase.as_str()).collect::<Vec<_>>(),
         },
         "target": t,
         "hold_time": params.hold_time,
