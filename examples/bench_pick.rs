@@ -2,7 +2,10 @@
 //! target once from the same settled scene, detect → plan → execute in DART.
 //!
 //! Scene `k` of the run is seed `--seed + k`, split seen / similar / novel in turn, 4–8
-//! library objects dropped and settled in DART; the camera pose is seeded by the scene.
+//! library objects dropped and settled in DART. The frame comes from the wrist-mounted
+//! camera with the arm at its observation pose (0.55 m above the table, 30° tilt), and the
+//! plan starts there (`--camera scene`: a free camera at the scene seed's pose, the arm at
+//! its ready pose).
 //! Guidance is the ground-truth mask (`--guidance mask`, as the paper) or a click on the
 //! target's visible centre (`--guidance click`, the click plugin). Objects showing fewer
 //! than `--min-pixels` are not targets (nothing could be asked of them). A failure of DART
@@ -11,14 +14,17 @@
 //! ```sh
 //! cargo run --release --example bench_pick -- --scenes 50 --seed 0 --detector tognet --guidance mask
 //! cargo run --release --example bench_pick -- --scenes 50 --seed 0 --detector target-antipodal --guidance click --json
-//! cargo run --release --example bench_pick -- --scenes 50 --seed 0 --detector tognet --shard 0/2
+//! cargo run --release --example bench_pick -- --scenes 50 --seed 0 --detector tognet --shard 0/2 --json > a.jsonl
+//! cargo run --release --example bench_pick -- --merge a.jsonl b.jsonl --png docs/bench_pick.png
 //! ```
 //!
 //! Detectors: `tognet` (shipped weights), `target-antipodal`, `scene-antipodal` (+ mask),
 //! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
-//! "s_per_episode"}`.
+//! "s_per_episode","camera","shard"}`. `--merge FILE...` sums such lines (the shards of a run,
+//! and any number of detector × guidance runs) per (detector, guidance, camera), prints a
+//! table and one JSON line per group, and draws them all in one chart.
 
 mod common;
 
@@ -40,8 +46,9 @@ use tog::planning::{
 };
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    ClutterParams, PickParams, SceneMasked, SensorModel, Split, TabletopScene, ViewParams,
-    execute_plan, generate_settled, render, robot_base_pose, sample_camera_pose, visible_center,
+    ClutterParams, ObservationView, PickParams, SceneMasked, SensorModel, Split, TabletopScene,
+    ViewParams, WristCamera, execute_plan, generate_settled, render, robot_base_pose,
+    sample_camera_pose, visible_center,
 };
 
 const HOME: [f64; 7] = tog::planning::UR5E_READY;
@@ -62,6 +69,9 @@ struct Args {
     /// mask (ground truth) or click.
     #[arg(long, default_value = "mask")]
     guidance: String,
+    /// wrist (the wrist camera at the observation pose) or scene (a seeded free camera).
+    #[arg(long, default_value = "wrist")]
+    camera: String,
     /// Objects with fewer visible pixels are not targets.
     #[arg(long, default_value_t = 200)]
     min_pixels: usize,
@@ -74,6 +84,175 @@ struct Args {
     /// One JSON line last.
     #[arg(long)]
     json: bool,
+    /// Sum the JSON lines in these files instead of running (see the module docs).
+    #[arg(long, num_args = 1..)]
+    merge: Vec<PathBuf>,
+}
+
+const ORDER: [&str; 8] = [
+    "success",
+    "no_grasp",
+    "no_feasible_plan",
+    "collision_during_approach",
+    "missed",
+    "slipped",
+    "wrong_object",
+    "error",
+];
+const CLASS_COLOURS: [[u8; 3]; 8] = [
+    [46, 139, 87],
+    [150, 150, 150],
+    [200, 90, 70],
+    [230, 150, 40],
+    [90, 120, 200],
+    [160, 100, 190],
+    [220, 60, 140],
+    [40, 40, 40],
+];
+
+/// One detector × guidance × camera run, summed over its shards.
+#[derive(Default)]
+struct Run {
+    episodes: usize,
+    successes: usize,
+    classes: BTreeMap<String, usize>,
+    seconds: f64,
+    shards: Vec<String>,
+}
+
+fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
+    let mut runs: BTreeMap<(String, String, String), Run> = BTreeMap::new();
+    for file in files {
+        let text = std::fs::read_to_string(file)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", file.display()))?;
+        for line in text.lines().filter(|l| l.trim_start().starts_with('{')) {
+            let v: serde_json::Value = serde_json::from_str(line)
+                .map_err(|e| anyhow::anyhow!("{}: {e} in {line:?}", file.display()))?;
+            let field = |k: &str| v.get(k).and_then(|x| x.as_str()).map(str::to_owned);
+            let (Some(det), Some(guid)) = (field("detector"), field("guidance")) else {
+                bail!(
+                    "{}: a result line without detector/guidance: {line}",
+                    file.display()
+                );
+            };
+            let cam = field("camera").unwrap_or_else(|| "scene".into());
+            let run = runs.entry((det, guid, cam)).or_default();
+            let n = v["episodes"].as_u64().unwrap_or(0) as usize;
+            run.episodes += n;
+            run.successes += v["successes"].as_u64().unwrap_or(0) as usize;
+            run.seconds += v["s_per_episode"].as_f64().unwrap_or(0.0) * n as f64;
+            *run.classes.entry("success".into()).or_default() +=
+                v["successes"].as_u64().unwrap_or(0) as usize;
+            if let Some(f) = v["failures"].as_object() {
+                for (k, c) in f {
+                    *run.classes.entry(k.clone()).or_default() += c.as_u64().unwrap_or(0) as usize;
+                }
+            }
+            run.shards
+                .push(field("shard").unwrap_or_else(|| "0/1".into()));
+        }
+    }
+    if runs.is_empty() {
+        bail!("no result lines in {files:?}");
+    }
+    println!("| detector + guidance (camera) | success | episodes | failures | s / episode |");
+    println!("|---|---|---|---|---|");
+    for ((det, guid, cam), run) in &runs {
+        let failures: BTreeMap<&String, &usize> = run
+            .classes
+            .iter()
+            .filter(|(k, n)| *k != "success" && **n > 0)
+            .collect();
+        println!(
+            "| {det} + {guid} ({cam}) | {} ({:.1} %) | {} | {failures:?} | {:.2} |",
+            run.successes,
+            100.0 * run.successes as f64 / run.episodes.max(1) as f64,
+            run.episodes,
+            run.seconds / run.episodes.max(1) as f64
+        );
+    }
+    for ((det, guid, cam), run) in &runs {
+        let failures: BTreeMap<&String, &usize> = run
+            .classes
+            .iter()
+            .filter(|(k, _)| *k != "success")
+            .collect();
+        println!(
+            "{}",
+            serde_json::json!({
+                "detector": det, "guidance": guid, "camera": cam,
+                "episodes": run.episodes, "successes": run.successes,
+                "success_rate": run.successes as f64 / run.episodes.max(1) as f64,
+                "failures": failures,
+                "s_per_episode": run.seconds / run.episodes.max(1) as f64,
+                "shards": run.shards,
+            })
+        );
+    }
+    table_chart(&runs, png)
+}
+
+/// One stacked bar per run: the share of each outcome class, success first.
+fn table_chart(
+    runs: &BTreeMap<(String, String, String), Run>,
+    path: &std::path::Path,
+) -> Result<()> {
+    let (label_w, bar_w, row_h) = (330i64, 600i64, 34i64);
+    let (w, h) = (
+        (label_w + bar_w + 30) as u32,
+        (70 + row_h * runs.len() as i64 + 70) as u32,
+    );
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    common::draw_text(
+        &mut img,
+        10,
+        10,
+        "PICK SUCCESS IN DART PER DETECTOR + GUIDANCE",
+        [0, 0, 0],
+        2,
+    );
+    for (r, ((det, guid, cam), run)) in runs.iter().enumerate() {
+        let y = 50 + r as i64 * row_h;
+        let label = format!("{det} + {guid} ({cam})").to_uppercase();
+        common::draw_text(&mut img, 10, y + 8, &label, [0, 0, 0], 1);
+        let mut x = label_w;
+        for (c, colour) in ORDER.iter().zip(CLASS_COLOURS) {
+            let n = run.classes.get(*c).copied().unwrap_or(0);
+            let bw = (n as f64 / run.episodes.max(1) as f64 * bar_w as f64).round() as i64;
+            for yy in y..y + row_h - 8 {
+                for xx in x..(x + bw).min(label_w + bar_w) {
+                    img.put_pixel(xx as u32, yy as u32, Rgb(colour));
+                }
+            }
+            x += bw;
+        }
+        let rate = format!(
+            "{:.1}% OF {}",
+            100.0 * run.successes as f64 / run.episodes.max(1) as f64,
+            run.episodes
+        );
+        common::draw_text(&mut img, label_w + 4, y + 8, &rate, [255, 255, 255], 1);
+    }
+    // legend
+    let ly = 60 + row_h * runs.len() as i64;
+    for (i, (c, colour)) in ORDER.iter().zip(CLASS_COLOURS).enumerate() {
+        let x = 10 + (i as i64 % 4) * 230;
+        let y = ly + (i as i64 / 4) * 22;
+        for yy in y..y + 12 {
+            for xx in x..x + 12 {
+                img.put_pixel(xx as u32, yy as u32, Rgb(colour));
+            }
+        }
+        common::draw_text(
+            &mut img,
+            x + 18,
+            y + 2,
+            &c.replace('_', " ").to_uppercase(),
+            [0, 0, 0],
+            1,
+        );
+    }
+    common::save_png(&img, path)
 }
 
 fn detector(name: &str) -> Result<Box<dyn GraspDetector>> {
@@ -102,6 +281,7 @@ fn episode(
     id: u16,
     det: &dyn GraspDetector,
     planner: &QpPlanner,
+    start: &[f64],
 ) -> Result<String> {
     let world_to_base = robot_base_pose().inverse();
     let camera_to_base = *frame
@@ -119,7 +299,7 @@ fn episode(
     let plan = planner.plan(&PlanRequest {
         grasps: &grasps,
         camera_to_base: &camera_to_base,
-        state: &RobotState::of(planner.robot(), &HOME),
+        state: &RobotState::of(planner.robot(), start),
         scene: &planning_scene,
     })?;
     let report = execute_plan(
@@ -140,21 +320,11 @@ fn chart(
     title: &str,
     path: &std::path::Path,
 ) -> Result<()> {
-    let order = [
-        "success",
-        "no_grasp",
-        "no_feasible_plan",
-        "collision_during_approach",
-        "missed",
-        "slipped",
-        "wrong_object",
-        "error",
-    ];
     let (w, h) = (900u32, 340u32);
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
     common::draw_text(&mut img, 10, 10, &title.to_uppercase(), [0, 0, 0], 2);
     let base = h as i64 - 60;
-    for (i, c) in order.iter().enumerate() {
+    for (i, c) in ORDER.iter().enumerate() {
         let n = classes.get(*c).copied().unwrap_or(0);
         let frac = n as f64 / episodes.max(1) as f64;
         let bh = (frac * 220.0) as i64;
@@ -181,6 +351,9 @@ fn chart(
 fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
+    if !args.merge.is_empty() {
+        return merge(&args.merge, &args.png);
+    }
     if !matches!(args.guidance.as_str(), "mask" | "click") {
         bail!("--guidance must be mask or click, not {:?}", args.guidance);
     }
@@ -194,9 +367,23 @@ fn main() -> Result<()> {
         },
         Box::new(ParryChecker),
     )?;
-    let intrinsics = CameraIntrinsics::d435_640x480();
     let sensor = SensorModel::default();
     let world_to_base = robot_base_pose().inverse();
+    // the wrist camera's view is the same for every scene: the arm's observation pose
+    let wrist = WristCamera::default();
+    let (intrinsics, wrist_view) = match args.camera.as_str() {
+        "wrist" => {
+            let q = wrist.observation_pose(
+                planner.robot(),
+                &robot_base_pose(),
+                &ObservationView::default(),
+            )?;
+            let pose = wrist.pose(planner.robot(), &q, &robot_base_pose())?;
+            (wrist.intrinsics, Some((pose, q)))
+        }
+        "scene" => (CameraIntrinsics::d435_640x480(), None),
+        other => bail!("--camera must be wrist or scene, not {other:?}"),
+    };
     let scenes: Vec<usize> = (0..args.scenes)
         .filter(|k| *k as u32 % args.shard.1 == args.shard.0)
         .collect();
@@ -223,7 +410,13 @@ fn main() -> Result<()> {
                 continue;
             }
         };
-        let camera = sample_camera_pose(seed, &ViewParams::default());
+        let (camera, start) = match &wrist_view {
+            Some((pose, q)) => (*pose, q.clone()),
+            None => (
+                sample_camera_pose(seed, &ViewParams::default()),
+                HOME.to_vec(),
+            ),
+        };
         let out = render(&scene, &intrinsics, &camera)?;
         let frame = sensor
             .apply(&out.frame, seed)?
@@ -251,7 +444,15 @@ fn main() -> Result<()> {
                     "no_grasp".to_string()
                 }
                 Ok(target) => {
-                    match episode(&scene, &frame, &target, o.id, det.as_ref(), &planner) {
+                    match episode(
+                        &scene,
+                        &frame,
+                        &target,
+                        o.id,
+                        det.as_ref(),
+                        &planner,
+                        &start,
+                    ) {
                         Ok(c) => c,
                         Err(e) => {
                             tracing::warn!(seed, id = o.id, "episode failed: {e}");
@@ -272,9 +473,10 @@ fn main() -> Result<()> {
     let failures: BTreeMap<&String, &usize> =
         classes.iter().filter(|(k, _)| *k != "success").collect();
     println!(
-        "{} + {} guidance: {successes} / {episodes} picks ({:.1} %), {:.1} s per episode; failures {failures:?}",
+        "{} + {} guidance ({} camera): {successes} / {episodes} picks ({:.1} %), {:.1} s per episode; failures {failures:?}",
         args.detector,
         args.guidance,
+        args.camera,
         100.0 * rate,
         secs / episodes.max(1) as f64
     );
@@ -295,6 +497,8 @@ fn main() -> Result<()> {
                 "success_rate": rate,
                 "failures": failures,
                 "s_per_episode": secs / episodes.max(1) as f64,
+                "camera": args.camera,
+                "shard": format!("{}/{}", args.shard.0, args.shard.1),
             })
         );
     }

@@ -1,8 +1,9 @@
 //! The end-to-end demo: a person's cue → the target → TOGNet grasps → a planned motion →
 //! the pick executed in DART.
 //!
-//! A seeded cluttered scene of library models is dropped and settled in DART; the camera
-//! looks at it from a seeded pose; the cue locates the target (a click on the chosen
+//! A seeded cluttered scene of library models is dropped and settled in DART; the arm
+//! moves to its observation pose, where the wrist-mounted RGB-D camera looks down at the
+//! table from 0.55 m (`--camera scene` uses a seeded free camera instead); the cue locates the target (a click on the chosen
 //! object's visible centre by default, `--click U,V`, `--say "the red box"`, or `--point`:
 //! a rendered hand points at the target and MediaPipe Hands reads it); TOGNet (the
 //! shipped weights) detects grasps on it; `QpPlanner` plans the pick for the UR5e +
@@ -15,9 +16,11 @@
 //! cargo run --release --example pick -- --seed 3 --target 2 --detector antipodal
 //! ```
 //!
-//! Writes `out/pick/overlay.png` (the target and its grasps, the executed one thickest)
-//! and `summary.json` (`{"seed","split","cue","target_id","target","detector",
-//! "n_grasps","plan","outcome","target_lift_m","held","ms":{…}}`), and prints it.
+//! Writes `out/pick/overlay.png` (the target and its grasps, the executed one thickest),
+//! `episode.mcap` (the observation, the grasps, the robot and objects moving over the
+//! pick, for Foxglove: see `tog_sim::record`) and `summary.json` (`{"seed","split","cue",
+//! "camera","target_id","target","detector","n_grasps","plan","outcome","target_lift_m",
+//! "held","ms":{…}}`), and prints it.
 
 mod common;
 
@@ -29,7 +32,9 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use tog::core::io::{OverlayStyle, draw_grasps, write_png};
 use tog::core::tognet::TogNetDetector;
-use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector, GraspSet, RgbdFrame};
+use tog::core::{
+    AntipodalDetector, CameraIntrinsics, GraspDetector, GraspSet, GripperModel, RgbdFrame,
+};
 use tog::guidance::{Cue, Guidance};
 use tog::planning::{
     ParryChecker, PlanOutcome, PlanRequest, Planner, PlannerConfig, PlanningScene, QpPlanner,
@@ -40,9 +45,9 @@ use tog::plugins::{
     PointingGuidance,
 };
 use tog::sim::{
-    ClutterParams, PickParams, PointingHand, SensorModel, Split, ViewParams, execute_plan,
-    generate_settled, render, render_with_hand, robot_base_pose, sample_camera_pose,
-    visible_center,
+    ClutterParams, EpisodeRecording, ObservationView, PickParams, PointingHand, SensorModel, Split,
+    ViewParams, WristCamera, execute_plan, generate_settled, record_episode, render,
+    render_with_hand, robot_base_pose, sample_camera_pose, visible_center,
 };
 
 /// The UR5e's ready pose (elbow up, tool down over the table's centre).
@@ -70,6 +75,10 @@ struct Args {
     /// Point at the target with a rendered hand (read by MediaPipe Hands).
     #[arg(long)]
     point: bool,
+    /// Camera: `wrist` (on the gripper, the arm at its observation pose) or `scene` (a
+    /// free camera at the scene seed's pose, the arm at its ready pose).
+    #[arg(long, default_value = "wrist")]
+    camera: String,
     /// Grasp detector: tognet or antipodal.
     #[arg(long, default_value = "tognet")]
     detector: String,
@@ -117,8 +126,22 @@ fn main() -> Result<()> {
     };
     let (scene, _) = generate_settled(args.seed, &params)?;
     lap("settle", &mut ms);
-    let intrinsics = CameraIntrinsics::d435_640x480();
-    let camera = sample_camera_pose(args.seed, &ViewParams::default());
+    let robot = RobotModel::ur5e_2f85();
+    let wrist = WristCamera::default();
+    let (intrinsics, camera, start) = match args.camera.as_str() {
+        "wrist" => {
+            let q =
+                wrist.observation_pose(&robot, &robot_base_pose(), &ObservationView::default())?;
+            let pose = wrist.pose(&robot, &q, &robot_base_pose())?;
+            (wrist.intrinsics, pose, q)
+        }
+        "scene" => (
+            CameraIntrinsics::d435_640x480(),
+            sample_camera_pose(args.seed, &ViewParams::default()),
+            HOME.to_vec(),
+        ),
+        other => bail!("--camera must be wrist or scene, not {other:?}"),
+    };
     let world_to_base = robot_base_pose().inverse();
     let camera_to_base = world_to_base * camera;
     let clean = render(&scene, &intrinsics, &camera)?;
@@ -215,7 +238,7 @@ fn main() -> Result<()> {
 
     // plan: lift 15 cm, the success line is 10 cm
     let planner = QpPlanner::new(
-        RobotModel::ur5e_2f85(),
+        robot.clone(),
         PlannerConfig {
             lift_height: 0.15,
             ..PlannerConfig::default()
@@ -230,7 +253,7 @@ fn main() -> Result<()> {
     let plan = planner.plan(&PlanRequest {
         grasps: &grasps,
         camera_to_base: &camera_to_base,
-        state: &RobotState::of(planner.robot(), &HOME),
+        state: &RobotState::of(planner.robot(), &start),
         scene: &planning_scene,
     })?;
     lap("plan", &mut ms);
@@ -246,7 +269,10 @@ fn main() -> Result<()> {
             planner.robot(),
             UR5E_2F85_URDF,
             &robot_base_pose(),
-            &PickParams::default(),
+            &PickParams {
+                record: true,
+                ..PickParams::default()
+            },
         )?)
     };
     lap("execute", &mut ms);
@@ -280,10 +306,39 @@ fn main() -> Result<()> {
         },
     );
     write_png(&args.out.join("overlay.png"), &overlay)?;
+    let executed = match plan.outcome {
+        PlanOutcome::Planned { grasp_index } => Some(grasp_index),
+        _ => None,
+    };
+    record_episode(
+        args.out.join("episode.mcap"),
+        &EpisodeRecording {
+            scene: &scene,
+            frame: &frame,
+            target_mask: Some(&target.mask),
+            grasps: &grasps,
+            executed,
+            gripper: GripperModel::robotiq_2f85(),
+            robot: &robot,
+            base: robot_base_pose(),
+            wrist_camera: (args.camera == "wrist").then_some(&wrist),
+            start: &start,
+            report: report.as_ref(),
+            metadata: [
+                ("seed".to_owned(), args.seed.to_string()),
+                ("cue".to_owned(), cue_text.clone()),
+                ("detector".to_owned(), args.detector.clone()),
+                ("camera".to_owned(), args.camera.clone()),
+            ]
+            .into(),
+        },
+    )?;
+    lap("record", &mut ms);
     let summary = serde_json::json!({
         "seed": args.seed,
         "split": args.split,
         "cue": cue_text,
+        "camera": args.camera,
         "target_id": target_id,
         "target": format!("{} {}", object.color_name, object.category),
         "intended_id": pick_target,
@@ -322,7 +377,10 @@ fn main() -> Result<()> {
             None => "nothing to execute".into(),
         }
     );
-    println!("wrote {}/{{overlay.png, summary.json}}", args.out.display());
+    println!(
+        "wrote {}/{{overlay.png, episode.mcap, summary.json}}",
+        args.out.display()
+    );
     println!("{summary}");
     Ok(())
 }

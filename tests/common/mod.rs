@@ -1,7 +1,7 @@
 //! What the planning and picking tests share: a rendered scene's first well visible
 //! object clicked, antipodal grasps on it, and the pick planned from the frame.
 
-use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector};
+use tog::core::{AntipodalDetector, CameraIntrinsics, GraspDetector, GraspSet, Mask, RgbdFrame};
 use tog::guidance::{Cue, Guidance};
 use tog::planning::{GraspPlan, PlanRequest, Planner, PlanningScene, QpPlanner, RobotState};
 use tog::plugins::ClickGuidance;
@@ -21,6 +21,16 @@ pub struct Episode {
     pub target: u16,
     /// What `planner` made of the antipodal grasps on it.
     pub plan: GraspPlan,
+    /// The rendered frame, with its camera pose (this and the next two: the picking
+    /// test's recording).
+    #[allow(dead_code)]
+    pub frame: RgbdFrame,
+    /// The clicked target's mask.
+    #[allow(dead_code)]
+    pub mask: Mask,
+    /// The antipodal grasps, camera frame.
+    #[allow(dead_code)]
+    pub grasps: GraspSet,
 }
 
 /// Scene `seed` rendered from its camera, its first object showing ≥ 400 pixels clicked,
@@ -58,5 +68,8 @@ pub fn plan_seed(seed: u64, planner: &QpPlanner) -> Episode {
         scene,
         target: id,
         plan,
+        frame,
+        mask: target.mask,
+        grasps,
     }
 }

@@ -16,10 +16,13 @@ pub mod model_files;
 pub mod objects;
 #[cfg(feature = "dart")]
 pub mod pick;
+#[cfg(feature = "mcap")]
+pub mod record;
 pub mod render;
 pub mod scene;
 pub mod sensor;
 pub mod shape;
+pub mod wrist;
 
 pub use annotate::{AnnotationParams, annotate_model, annotate_shape, surface_points};
 #[cfg(feature = "dart")]
@@ -43,6 +46,8 @@ pub use hand::{HandParams, HandPart, PointingHand};
 pub use objects::{ObjectModel, Split, library, model, models_of};
 #[cfg(feature = "dart")]
 pub use pick::{PickFrame, PickOutcome, PickParams, PickReport, execute_plan};
+#[cfg(feature = "mcap")]
+pub use record::{EpisodeRecording, record_episode};
 pub use render::{HAND_LABEL, RenderOutput, render, render_with_hand};
 pub use scene::{
     Primitive, SceneObject, SceneParams, TABLE_HALF_EXTENTS, TabletopScene, ViewParams,
@@ -50,3 +55,4 @@ pub use scene::{
 };
 pub use sensor::{CapParams, SensorModel, cap_views};
 pub use shape::{ConvexHull, ObjectShape, Piece, PieceGeometry};
+pub use wrist::{ObservationView, WristCamera};

@@ -1,9 +1,12 @@
 //! File formats: `.npy` arrays and graspnet grasp arrays, numpy `.npz` archives, MATLAB `.mat`
-//! files, the GraspNet-1Billion layout and its model files (PLY vertices, dex-net SDF), frame folders (PNG + JSON) and grasp overlays.
+//! files, the GraspNet-1Billion layout and its model files (PLY vertices, dex-net SDF), frame folders (PNG + JSON), grasp overlays
+//! and (feature `mcap`) MCAP recordings with Foxglove schemas.
 
 pub mod frame_folder;
 pub mod graspnet;
 pub mod mat;
+#[cfg(feature = "mcap")]
+pub mod mcap;
 pub mod model;
 pub mod npy;
 pub mod npz;
