@@ -3,8 +3,8 @@
 //!
 //! A seeded cluttered scene of library models is dropped and settled in DART; the arm
 //! moves to its observation pose, where the wrist-mounted RGB-D camera looks down at the
-//! table from 0.55 m (`--camera scene` uses a seeded free camera instead); the cue locates the target (a click on the chosen
-//! object's visible centre by default, `--click U,V`, `--say "the red box"`, or `--point`:
+//! table from 0.55 m (`--camera scene`: a seeded free camera instead); the cue locates
+//! the target (a click on the chosen object's visible centre by default, `--click U,V`, `--say "the red box"`, or `--point`:
 //! a rendered hand points at the target and MediaPipe Hands reads it); TOGNet (the
 //! shipped weights) detects grasps on it; `QpPlanner` plans the pick for the UR5e +
 //! 2F-85 at the table's edge; DART executes it (servoed arm, force-limited fingers) and
@@ -282,12 +282,15 @@ fn main() -> Result<()> {
     };
 
     std::fs::create_dir_all(&args.out)?;
-    let chosen_grasp: GraspSet = match plan.outcome {
-        PlanOutcome::Planned { grasp_index } => {
-            grasps.iter().skip(grasp_index).take(1).copied().collect()
-        }
-        _ => GraspSet::new(),
+    let executed = match plan.outcome {
+        PlanOutcome::Planned { grasp_index } => Some(grasp_index),
+        _ => None,
     };
+    let chosen_grasp: GraspSet = executed
+        .and_then(|i| grasps.as_slice().get(i))
+        .into_iter()
+        .copied()
+        .collect();
     let overlay = draw_grasps(
         frame.rgb(),
         &intrinsics,
@@ -306,10 +309,6 @@ fn main() -> Result<()> {
         },
     );
     write_png(&args.out.join("overlay.png"), &overlay)?;
-    let executed = match plan.outcome {
-        PlanOutcome::Planned { grasp_index } => Some(grasp_index),
-        _ => None,
-    };
     record_episode(
         args.out.join("episode.mcap"),
         &EpisodeRecording {

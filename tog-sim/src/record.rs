@@ -185,6 +185,18 @@ pub fn record_episode(path: impl AsRef<Path>, rec: &EpisodeRecording<'_>) -> Res
             ),
         ));
     }
+    let executed: Option<GraspSet> = match rec.executed {
+        None => None,
+        Some(i) => match rec.grasps.as_slice().get(i) {
+            Some(g) => Some(std::iter::once(*g).collect()),
+            None => {
+                return Err(Error::invalid_argument(
+                    "executed",
+                    format!("grasp {i} of a set of {}", rec.grasps.len()),
+                ));
+            }
+        },
+    };
     let base_name = rec.robot.links()[0].name.clone();
     let out = McapRecorder::create(path)?;
 
@@ -195,12 +207,11 @@ pub fn record_episode(path: impl AsRef<Path>, rec: &EpisodeRecording<'_>) -> Res
         out.log_mask(0.0, mask, OBSERVATION_FRAME)?;
     }
     out.log_grasps(0.0, rec.grasps, &rec.gripper, OBSERVATION_FRAME)?;
-    if let Some(i) = rec.executed {
-        let chosen: GraspSet = rec.grasps.iter().skip(i).take(1).copied().collect();
+    if let Some(chosen) = &executed {
         out.log_grasps_on(
             "/grasps/executed",
             0.0,
-            &chosen,
+            chosen,
             &rec.gripper,
             OBSERVATION_FRAME,
         )?;
@@ -261,4 +272,60 @@ pub fn record_episode(path: impl AsRef<Path>, rec: &EpisodeRecording<'_>) -> Res
     }
     out.metadata("episode", metadata)?;
     out.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::render;
+    use crate::scene::{SceneParams, ViewParams, robot_base_pose, sample_camera_pose};
+    use tog_core::CameraIntrinsics;
+    use tog_core::io::mcap::McapLog;
+    use tog_planning::UR5E_READY;
+
+    #[test]
+    fn an_episode_without_execution_records_the_observation_and_bad_input_is_refused() {
+        let scene = TabletopScene::generate(3, &SceneParams::default()).expect("scene");
+        let camera = sample_camera_pose(3, &ViewParams::default());
+        let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("render");
+        let robot = RobotModel::ur5e_2f85();
+        let base = robot_base_pose();
+        let no_pose = out.frame.clone();
+        let frame = out.frame.with_camera_to_base(base.inverse() * camera);
+        let grasps = GraspSet::new();
+        let dir = tempfile::tempdir().expect("tempdir");
+        let rec = |frame: &'_ RgbdFrame, executed: Option<usize>| {
+            record_episode(
+                dir.path().join("e.mcap"),
+                &EpisodeRecording {
+                    scene: &scene,
+                    frame,
+                    target_mask: None,
+                    grasps: &grasps,
+                    executed,
+                    gripper: GripperModel::robotiq_2f85(),
+                    robot: &robot,
+                    base,
+                    wrist_camera: None,
+                    start: &UR5E_READY,
+                    report: None,
+                    metadata: BTreeMap::new(),
+                },
+            )
+        };
+        assert!(matches!(
+            rec(&no_pose, None),
+            Err(Error::InvalidArgument { .. })
+        ));
+        assert!(matches!(
+            rec(&frame, Some(0)),
+            Err(Error::InvalidArgument { .. })
+        ));
+        let path = rec(&frame, None).expect("records");
+        let log = McapLog::read(&path).expect("reads");
+        assert_eq!(log.count("/tf"), 1);
+        assert_eq!(log.count("/camera/rgb"), 1);
+        assert_eq!(log.count("/target/mask"), 0);
+        assert_eq!(log.count("/grasps/executed"), 0);
+    }
 }
