@@ -290,7 +290,12 @@ mod tests {
         let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("render");
         let robot = RobotModel::ur5e_2f85();
         let base = robot_base_pose();
-        let no_pose = out.frame.clone();
+        let no_pose = RgbdFrame::new(
+            out.frame.rgb().clone(),
+            out.frame.depth().clone(),
+            *out.frame.intrinsics(),
+        )
+        .expect("frame");
         let frame = out.frame.with_camera_to_base(base.inverse() * camera);
         let grasps = GraspSet::new();
         let dir = tempfile::tempdir().expect("tempdir");
