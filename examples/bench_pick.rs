@@ -22,7 +22,8 @@
 //! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
-//! "s_per_episode","camera","shard"}`. `--merge FILE...` sums such lines (the shards of a run,
+//! "s_per_episode","camera","shard","grasps_per_episode","rejections"}` (`rejections`: every
+//! rejection of the episodes that ended without a plan, by kind@stage). `--merge FILE...` sums such lines (the shards of a run,
 //! and any number of detector × guidance runs) per (detector, guidance, camera), prints a
 //! table and one JSON line per group, and draws them all in one chart.
 
@@ -118,6 +119,8 @@ struct Run {
     classes: BTreeMap<String, usize>,
     seconds: f64,
     shards: Vec<String>,
+    grasps: f64,
+    rejections: BTreeMap<String, usize>,
 }
 
 fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
@@ -141,11 +144,18 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
             run.episodes += n;
             run.successes += v["successes"].as_u64().unwrap_or(0) as usize;
             run.seconds += v["s_per_episode"].as_f64().unwrap_or(0.0) * n as f64;
+            run.grasps += v["grasps_per_episode"].as_f64().unwrap_or(0.0) * n as f64;
             *run.classes.entry("success".into()).or_default() +=
                 v["successes"].as_u64().unwrap_or(0) as usize;
             if let Some(f) = v["failures"].as_object() {
                 for (k, c) in f {
                     *run.classes.entry(k.clone()).or_default() += c.as_u64().unwrap_or(0) as usize;
+                }
+            }
+            if let Some(f) = v["rejections"].as_object() {
+                for (k, c) in f {
+                    *run.rejections.entry(k.clone()).or_default() +=
+                        c.as_u64().unwrap_or(0) as usize;
                 }
             }
             run.shards
@@ -186,6 +196,8 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
                 "failures": failures,
                 "s_per_episode": run.seconds / run.episodes.max(1) as f64,
                 "shards": run.shards,
+                "grasps_per_episode": run.grasps / run.episodes.max(1) as f64,
+                "rejections": run.rejections,
             })
         );
     }
@@ -273,7 +285,8 @@ fn detector(name: &str) -> Result<Box<dyn GraspDetector>> {
     })
 }
 
-/// One episode: the outcome class (or `error`), and how long it took.
+/// One episode: the outcome class (or `error`), the number of grasps detected and,
+/// when no grasp could be planned, why each was rejected ([`tog::planning::RejectReason::class`]).
 fn episode(
     scene: &TabletopScene,
     frame: &tog::core::RgbdFrame,
@@ -282,14 +295,14 @@ fn episode(
     det: &dyn GraspDetector,
     planner: &QpPlanner,
     start: &[f64],
-) -> Result<String> {
+) -> Result<(String, usize, Vec<String>)> {
     let world_to_base = robot_base_pose().inverse();
     let camera_to_base = *frame
         .camera_to_base()
         .ok_or_else(|| anyhow::anyhow!("frame without extrinsics"))?;
     let grasps: GraspSet = det.detect(frame, target)?;
     if grasps.is_empty() {
-        return Ok("no_grasp".into());
+        return Ok(("no_grasp".into(), 0, Vec::new()));
     }
     let planning_scene = PlanningScene::from_frame(
         frame,
@@ -302,6 +315,14 @@ fn episode(
         state: &RobotState::of(planner.robot(), start),
         scene: &planning_scene,
     })?;
+    let rejections = if plan.trajectory.is_none() {
+        for r in &plan.rejections {
+            tracing::debug!(grasp = r.grasp_index, reason = ?r.reason, "rejected");
+        }
+        plan.rejections.iter().map(|r| r.reason.class()).collect()
+    } else {
+        Vec::new()
+    };
     let report = execute_plan(
         scene,
         id,
@@ -311,7 +332,7 @@ fn episode(
         &robot_base_pose(),
         &PickParams::default(),
     )?;
-    Ok(report.outcome.class().to_string())
+    Ok((report.outcome.class().to_string(), grasps.len(), rejections))
 }
 
 fn chart(
@@ -390,6 +411,9 @@ fn main() -> Result<()> {
     let bar = common::progress(scenes.len() as u64, "scenes")?;
     let mut classes: BTreeMap<String, usize> = BTreeMap::new();
     let mut episodes = 0usize;
+    // every rejection in the episodes that ended without a plan, by kind and stage
+    let mut rejections: BTreeMap<String, usize> = BTreeMap::new();
+    let mut grasps_total = 0usize;
     let t0 = Instant::now();
     for k in scenes {
         let seed = args.seed + k as u64;
@@ -453,7 +477,13 @@ fn main() -> Result<()> {
                         &planner,
                         &start,
                     ) {
-                        Ok(c) => c,
+                        Ok((c, n, why)) => {
+                            grasps_total += n;
+                            for r in why {
+                                *rejections.entry(r).or_default() += 1;
+                            }
+                            c
+                        }
                         Err(e) => {
                             tracing::warn!(seed, id = o.id, "episode failed: {e}");
                             "error".to_string()
@@ -480,6 +510,10 @@ fn main() -> Result<()> {
         100.0 * rate,
         secs / episodes.max(1) as f64
     );
+    println!(
+        "{:.1} grasps per episode; rejections in the no_feasible_plan episodes: {rejections:?}",
+        grasps_total as f64 / episodes.max(1) as f64
+    );
     chart(
         &classes,
         episodes,
@@ -499,6 +533,8 @@ fn main() -> Result<()> {
                 "s_per_episode": secs / episodes.max(1) as f64,
                 "camera": args.camera,
                 "shard": format!("{}/{}", args.shard.0, args.shard.1),
+                "grasps_per_episode": grasps_total as f64 / episodes.max(1) as f64,
+                "rejections": rejections,
             })
         );
     }

@@ -451,6 +451,17 @@ pub struct Hit {
     pub proximity: Proximity,
 }
 
+/// How [`Obstacles::from_scene_with`] turns a [`PlanningScene`] into obstacles.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ObstacleParams {
+    /// Voxel size of the cloud and the target, metres.
+    pub voxel: f64,
+    /// Scene points this close to a target point count as the target, metres.
+    pub target_dilation: f64,
+    /// Scene points (not the target's) inside a box grown by this are left out, metres.
+    pub box_tolerance: f64,
+}
+
 /// The scene as the collider sees it: boxes, the cloud and the target as voxels.
 #[derive(Clone, Debug, Default)]
 pub struct Obstacles {
@@ -473,10 +484,37 @@ impl Obstacles {
     /// object's own pixels (mixed depth at the silhouette), which would otherwise stand
     /// in the fingers' way as obstacles.
     pub fn from_scene_dilated(scene: &PlanningScene, voxel: f64, dilation: f64) -> Result<Self> {
+        Self::from_scene_with(
+            scene,
+            &ObstacleParams {
+                voxel,
+                target_dilation: dilation,
+                box_tolerance: 0.0,
+            },
+        )
+    }
+
+    /// The scene with `params`: [`Obstacles::from_scene_dilated`] at
+    /// `params.voxel` and `params.target_dilation`, and the scene points that lie on or
+    /// within `params.box_tolerance` of a known box left out of the cloud. The box stands
+    /// for them exactly; as voxels, a table's own noisy surface points would raise it by
+    /// up to a voxel and keep the fingers off anything low on it.
+    pub fn from_scene_with(scene: &PlanningScene, params: &ObstacleParams) -> Result<Self> {
+        let ObstacleParams {
+            voxel,
+            target_dilation: dilation,
+            box_tolerance,
+        } = *params;
         if !(dilation.is_finite() && dilation >= 0.0) {
             return Err(Error::invalid_argument(
                 "dilation",
                 format!("must be a finite distance >= 0, got {dilation}"),
+            ));
+        }
+        if !(box_tolerance.is_finite() && box_tolerance >= 0.0) {
+            return Err(Error::invalid_argument(
+                "box_tolerance",
+                format!("must be a finite distance >= 0, got {box_tolerance}"),
             ));
         }
         let mut is_target = vec![false; scene.points.len()];
@@ -549,12 +587,25 @@ impl Obstacles {
                 });
             }
         }
+        // scene points a box explains (inside it grown by the tolerance)
+        let to_box: Vec<_> = scene
+            .boxes
+            .iter()
+            .map(|b| (b.pose.inverse(), b.half_extents.add_scalar(box_tolerance)))
+            .collect();
+        let on_box = |p: &Point3<f64>| {
+            box_tolerance > 0.0
+                && to_box.iter().any(|(inv, half)| {
+                    let l = inv * p;
+                    (0..3).all(|k| l[k].abs() <= half[k])
+                })
+        };
         let pick = |want: bool| {
             scene
                 .points
                 .iter()
                 .zip(&is_target)
-                .filter(move |(_, t)| **t == want)
+                .filter(move |(p, t)| **t == want && (want || !on_box(p)))
                 .map(|(p, _)| *p)
         };
         Ok(Self {

@@ -30,7 +30,7 @@ use clarabel::solver::{
 };
 use std::f64::consts::PI;
 
-use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Rotation3, Vector6};
+use nalgebra::{DMatrix, DVector, Isometry3, Matrix6, Vector6};
 use serde::{Deserialize, Serialize};
 use tog_core::{Error, Result};
 
@@ -192,10 +192,13 @@ pub struct QpIk<'a> {
     active: Vec<usize>,
 }
 
-/// Pose error `[position; rotation vector]` of `current` towards `target`, base frame.
+/// Pose error `[position; rotation vector]` of `current` towards `target`, base frame
+/// (the rotation vector of the shortest rotation, angle in `[0, π]`).
 pub fn pose_error(target: &Isometry3<f64>, current: &Isometry3<f64>) -> Vector6<f64> {
     let p = target.translation.vector - current.translation.vector;
-    let r = Rotation3::from(target.rotation * current.rotation.inverse()).scaled_axis();
+    // the quaternion's angle is an atan2: finite for every pair of rotations, where the
+    // matrix's acos((trace − 1) / 2) is NaN once rounding puts the trace above 3
+    let r = (target.rotation * current.rotation.inverse()).scaled_axis();
     Vector6::new(p.x, p.y, p.z, r.x, r.y, r.z)
 }
 

@@ -13,8 +13,8 @@ pub mod qp_planner;
 pub mod robot;
 
 pub use collision::{
-    CheckOptions, CollisionChecker, CollisionDampers, DamperConfig, Hit, Obstacle, Obstacles,
-    ParryChecker, Proximity, RobotCollider, ShapeQuery, VoxelCloud,
+    CheckOptions, CollisionChecker, CollisionDampers, DamperConfig, Hit, Obstacle, ObstacleParams,
+    Obstacles, ParryChecker, Proximity, RobotCollider, ShapeQuery, VoxelCloud,
 };
 pub use ik::{
     IkConfig, IkOutcome, IkSolution, LinearConstraint, QpIk, SolveOptions, StepConstraints,

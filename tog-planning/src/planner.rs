@@ -128,7 +128,8 @@ pub fn frame_extrinsics(frame: &RgbdFrame) -> Result<Isometry3<f64>> {
     frame.camera_to_base().copied().ok_or_else(|| {
         Error::invalid_argument(
             "frame",
-            "the frame has no camera pose in the robot base frame, so its grasps cannot be              planned; attach the extrinsics with RgbdFrame::with_camera_to_base",
+            "the frame has no camera pose in the robot base frame, so its grasps cannot be \
+             planned; attach the extrinsics with RgbdFrame::with_camera_to_base",
         )
     })
 }
@@ -217,6 +218,21 @@ pub enum Stage {
     Retreat,
 }
 
+impl Stage {
+    /// The stage's snake-case name (`pre_grasp`, `grasp`, `approach`, `lift`, `transit`,
+    /// `retreat`), as logs and benchmark tables print it.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Stage::PreGrasp => "pre_grasp",
+            Stage::Grasp => "grasp",
+            Stage::Approach => "approach",
+            Stage::Lift => "lift",
+            Stage::Transit => "transit",
+            Stage::Retreat => "retreat",
+        }
+    }
+}
+
 /// Why a grasp was not planned.
 #[derive(Clone, Debug, PartialEq)]
 #[non_exhaustive]
@@ -254,6 +270,21 @@ pub enum RejectReason {
         /// Distance from the base, metres.
         distance: f64,
     },
+}
+
+impl RejectReason {
+    /// The reason's kind and stage without its numbers, for histograms:
+    /// `ik_failed@grasp`, `collision@approach`, `joint_limit@pre_grasp`, `too_wide`,
+    /// `out_of_reach`.
+    pub fn class(&self) -> String {
+        match self {
+            RejectReason::IkFailed { stage, .. } => format!("ik_failed@{}", stage.as_str()),
+            RejectReason::Collision { stage, .. } => format!("collision@{}", stage.as_str()),
+            RejectReason::JointLimit { stage, .. } => format!("joint_limit@{}", stage.as_str()),
+            RejectReason::TooWide { .. } => "too_wide".into(),
+            RejectReason::OutOfReach { .. } => "out_of_reach".into(),
+        }
+    }
 }
 
 /// One grasp that was tried and rejected.

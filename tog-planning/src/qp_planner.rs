@@ -9,7 +9,8 @@
 //!    pre-grasp (`pre_grasp_distance` back along the approach, from the grasp solution,
 //!    so both are on one branch); both symmetric jaw orientations are tried;
 //! 3. joint-limit margins at both; the whole robot, the fingers open to the grasp's
-//!    width plus `opening_margin`, against the scene
+//!    width plus `opening_margin` (where that collides at the pre-grasp or on the approach,
+//!    the candidate is tried again with `min_opening_margin`), against the scene
 //!    (boxes, cloud and target voxels, itself) at the pre-grasp (scene points within
 //!    `target_dilation` of the target count as the target);
 //! 4. transit current → pre-grasp in joint space: the straight line if it is collision
@@ -31,8 +32,8 @@ use serde::{Deserialize, Serialize};
 use tog_core::{Error, Grasp, Result};
 
 use crate::collision::{
-    CheckOptions, CollisionChecker, CollisionDampers, DamperConfig, Obstacles, ParryChecker,
-    RobotCollider,
+    CheckOptions, CollisionChecker, CollisionDampers, DamperConfig, ObstacleParams, Obstacles,
+    ParryChecker, RobotCollider,
 };
 use crate::ik::{IkConfig, IkSolution, QpIk, SolveOptions};
 use crate::planner::{
@@ -57,6 +58,9 @@ pub struct PlannerConfig {
     /// The fingers open to the grasp's width plus this (at most `max_width`) before the
     /// approach, metres.
     pub opening_margin: f64,
+    /// Where the fingers opened by `opening_margin` collide at the pre-grasp or on the
+    /// approach, the grasp is tried again opened by this (≤ `opening_margin`), metres.
+    pub min_opening_margin: f64,
     /// How far the fingertips reach past the tcp along the approach, metres: the tcp
     /// goes to `grasp point + (depth − fingertip_offset) · approach`.
     pub fingertip_offset: f64,
@@ -77,6 +81,9 @@ pub struct PlannerConfig {
     /// Scene points this close to the target's count as the target (the mask's
     /// boundary misses a ring of the object's pixels), metres.
     pub target_dilation: f64,
+    /// Scene points within this of a known box (the table's own surface points, with
+    /// the depth noise) are left to the box, metres.
+    pub box_tolerance: f64,
     /// Fraction of each joint's velocity limit the trajectory uses.
     pub velocity_scale: f64,
     /// Joint acceleration limit, rad/s² (m/s²).
@@ -105,6 +112,7 @@ impl Default for PlannerConfig {
             finger_joint: Some("left_finger_joint".into()),
             max_width: 0.085,
             opening_margin: 0.02,
+            min_opening_margin: 0.006,
             fingertip_offset: 0.01,
             pre_grasp_distance: 0.10,
             lift_height: 0.10,
@@ -114,6 +122,7 @@ impl Default for PlannerConfig {
             collision_margin: 0.003,
             voxel: 0.01,
             target_dilation: 0.01,
+            box_tolerance: 0.005,
             velocity_scale: 0.5,
             acceleration: 2.0,
             sample_dt: 0.02,
@@ -138,6 +147,8 @@ impl PlannerConfig {
         let nonneg = |v: f64| v.is_finite() && v >= 0.0;
         let ok = pos(self.max_width)
             && nonneg(self.opening_margin)
+            && nonneg(self.min_opening_margin)
+            && self.min_opening_margin <= self.opening_margin
             && self.fingertip_offset.is_finite()
             && nonneg(self.pre_grasp_distance)
             && nonneg(self.lift_height)
@@ -147,6 +158,7 @@ impl PlannerConfig {
             && nonneg(self.collision_margin)
             && pos(self.voxel)
             && nonneg(self.target_dilation)
+            && nonneg(self.box_tolerance)
             && pos(self.velocity_scale)
             && self.velocity_scale <= 1.0
             && pos(self.acceleration)
@@ -165,7 +177,8 @@ impl PlannerConfig {
                 plugin: "qp-planner".into(),
                 reason: format!(
                     "distances, steps, times and limits must be finite and > 0 (margins >= 0), \
-                     velocity_scale <= 1, dampers' safety < influence; got {self:?}"
+                     velocity_scale <= 1, min_opening_margin <= opening_margin, dampers' safety \
+                     < influence; got {self:?}"
                 ),
             })
         }
@@ -522,6 +535,7 @@ impl QpPlanner {
         collider: &RobotCollider<'_>,
         obstacles: &Obstacles,
         flip: bool,
+        opening_margin: f64,
     ) -> Result<Attempt> {
         let c = &self.config;
         let ik = QpIk::new(&self.robot, &c.tcp_link, c.ik)?;
@@ -531,7 +545,7 @@ impl QpPlanner {
             Translation3::from(goal.translation.vector - approach * c.pre_grasp_distance),
             goal.rotation,
         );
-        let open = (grasp.width + c.opening_margin).min(c.max_width);
+        let open = (grasp.width + opening_margin).min(c.max_width);
         let closed = (grasp.width - c.squeeze).max(0.0);
         let full = CheckOptions {
             max_distance: c.collision_margin,
@@ -870,10 +884,13 @@ impl Planner for QpPlanner {
             return Ok(GraspPlan::failed(PlanOutcome::NoGrasps, Vec::new()));
         }
         let collider = RobotCollider::new(&self.robot, &self.config.end_effector_link)?;
-        let obstacles = Obstacles::from_scene_dilated(
+        let obstacles = Obstacles::from_scene_with(
             request.scene,
-            self.config.voxel,
-            self.config.target_dilation,
+            &ObstacleParams {
+                voxel: self.config.voxel,
+                target_dilation: self.config.target_dilation,
+                box_tolerance: self.config.box_tolerance,
+            },
         )?;
         if let Some(hit) = collider.first_collision(
             self.checker.as_ref(),
@@ -915,19 +932,40 @@ impl Planner for QpPlanner {
                 continue;
             }
             let mut last = None;
+            let c = &self.config;
             for flip in [false, true] {
-                match self.attempt(&grasp, &q0, &collider, &obstacles, flip)? {
-                    Attempt::Plan(traj, reached) => {
-                        tracing::debug!(grasp = i, flip, "planned");
-                        return Ok(GraspPlan {
-                            outcome: PlanOutcome::Planned { grasp_index: i },
-                            grasp: Some(grasp),
-                            tcp_goal: Some(reached),
-                            trajectory: Some(*traj),
-                            rejections,
-                        });
+                // the full opening margin first; where the opened fingers would sweep
+                // into a neighbour on the approach, the narrow one
+                let mut margins = vec![c.opening_margin];
+                if c.min_opening_margin < c.opening_margin {
+                    margins.push(c.min_opening_margin);
+                }
+                for margin in margins {
+                    match self.attempt(&grasp, &q0, &collider, &obstacles, flip, margin)? {
+                        Attempt::Plan(traj, reached) => {
+                            tracing::debug!(grasp = i, flip, margin, "planned");
+                            return Ok(GraspPlan {
+                                outcome: PlanOutcome::Planned { grasp_index: i },
+                                grasp: Some(grasp),
+                                tcp_goal: Some(reached),
+                                trajectory: Some(*traj),
+                                rejections,
+                            });
+                        }
+                        Attempt::Reject(r) => {
+                            let narrower_may_help = matches!(
+                                r,
+                                RejectReason::Collision {
+                                    stage: Stage::Approach | Stage::PreGrasp,
+                                    ..
+                                }
+                            );
+                            last = Some(r);
+                            if !narrower_may_help {
+                                break;
+                            }
+                        }
                     }
-                    Attempt::Reject(r) => last = Some(r),
                 }
             }
             if let Some(reason) = last {

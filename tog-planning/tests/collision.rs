@@ -6,8 +6,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tog_planning::robot::Geometry;
 use tog_planning::{
-    BoxObstacle, CheckOptions, CollisionChecker, Obstacle, Obstacles, ParryChecker, PlanningScene,
-    RobotCollider, RobotModel, ShapeQuery, VoxelCloud,
+    BoxObstacle, CheckOptions, CollisionChecker, Obstacle, ObstacleParams, Obstacles, ParryChecker,
+    PlanningScene, RobotCollider, RobotModel, ShapeQuery, VoxelCloud,
 };
 
 const HOME: [f64; 7] = tog_planning::UR5E_READY;
@@ -305,4 +305,40 @@ fn points_next_to_the_target_join_it_when_dilated() {
     let dilated = Obstacles::from_scene_dilated(&scene, 0.002, 0.01).expect("valid");
     assert_eq!((dilated.target.len(), dilated.cloud.len()), (2, 1));
     assert!(Obstacles::from_scene_dilated(&scene, 0.002, f64::NAN).is_err());
+}
+
+#[test]
+fn points_on_a_known_box_are_left_to_the_box() {
+    // the table's top at z = 0, its noisy surface points within ±3 mm, an object 2 cm up
+    let table = BoxObstacle::new(
+        "table",
+        Isometry3::translation(0.5, 0.0, -0.025),
+        Vector3::new(0.5, 0.5, 0.025),
+    );
+    let scene = PlanningScene {
+        points: vec![
+            Point3::new(0.40, 0.00, 0.003),
+            Point3::new(0.42, 0.05, -0.002),
+            Point3::new(0.45, -0.05, 0.0),
+            Point3::new(0.50, 0.00, 0.02),  // a neighbour's side
+            Point3::new(1.20, 0.00, 0.001), // beyond the table's edge: not explained
+            Point3::new(0.60, 0.00, 0.002), // the target's, kept whatever its height
+        ],
+        boxes: vec![table],
+        target_points: vec![5],
+    };
+    let params = |box_tolerance| ObstacleParams {
+        voxel: 0.002,
+        target_dilation: 0.0,
+        box_tolerance,
+    };
+    let kept = Obstacles::from_scene_with(&scene, &params(0.0)).expect("valid");
+    assert_eq!((kept.cloud.len(), kept.target.len()), (5, 1));
+    let left = Obstacles::from_scene_with(&scene, &params(0.005)).expect("valid");
+    assert_eq!((left.cloud.len(), left.target.len()), (2, 1));
+    let mut heights: Vec<f64> = left.cloud.centres().iter().map(|c| c.z).collect();
+    heights.sort_by(f64::total_cmp);
+    assert!(heights[0] < 0.003 && heights[1] > 0.015, "{heights:?}");
+    assert!(Obstacles::from_scene_with(&scene, &params(-1.0)).is_err());
+    assert!(Obstacles::from_scene_with(&scene, &params(f64::NAN)).is_err());
 }

@@ -129,3 +129,29 @@ fn unreachable_and_bad_targets() {
         Err(Error::Config { .. })
     ));
 }
+
+#[test]
+fn pose_error_is_finite_for_nearly_equal_rotations() {
+    // a rotation matrix's acos((trace - 1) / 2) turns NaN when rounding lifts the trace
+    // above 3; the IK's error must stay finite (and small) down to the last iterations
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    for _ in 0..20_000 {
+        let axis = Vector3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        let base = UnitQuaternion::from_scaled_axis(axis * 3.0);
+        let angle = 10f64.powf(rng.random_range(-9.0..-5.0));
+        let tiny = UnitQuaternion::from_scaled_axis(axis.normalize() * angle);
+        let a = Isometry3::from_parts(Translation3::new(0.4, 0.1, 0.2), base);
+        let b = Isometry3::from_parts(Translation3::new(0.4, 0.1, 0.2), tiny * base);
+        let e = tog_planning::ik::pose_error(&b, &a);
+        assert!(e.iter().all(|v| v.is_finite()), "{e:?} for angle {angle}");
+        let r = e.fixed_rows::<3>(3).norm();
+        assert!(
+            (r - angle).abs() < 1e-9,
+            "rotation error {r} for angle {angle}"
+        );
+    }
+}

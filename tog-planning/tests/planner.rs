@@ -440,3 +440,72 @@ fn frames_need_extrinsics_and_give_a_base_frame_scene() {
         "a plane 1.5 m up is clear of the arm at home"
     );
 }
+
+#[test]
+fn fingers_open_less_where_a_neighbour_stands_close() {
+    // a 3 cm grasp; a neighbour's side 36 mm from its centre, from 1 to 7 cm up. Opened by
+    // the full 2 cm margin the 12 mm finger reaches 37 mm out and sweeps into it on the
+    // approach; opened by 6 mm it stays at 30 mm, 6 mm clear (3 mm margin).
+    let width = 0.03;
+    let mut sc = scene(vec![table()]);
+    for i in 0..21 {
+        for k in 0..31 {
+            sc.points.push(Point3::new(
+                TARGET[0] - 0.02 + i as f64 * 0.002,
+                TARGET[1] + 0.036,
+                0.01 + k as f64 * 0.002,
+            ));
+        }
+    }
+    let config = |min_opening_margin| PlannerConfig {
+        voxel: 0.002,
+        min_opening_margin,
+        ..PlannerConfig::default()
+    };
+    let planner = |m| {
+        QpPlanner::new(RobotModel::ur5e_2f85(), config(m), Box::new(ParryChecker)).expect("valid")
+    };
+    let grasp = top_down([TARGET[0], TARGET[1], 0.05], width);
+    let wide_only = plan(&planner(0.02), &[grasp], &sc);
+    assert_eq!(wide_only.outcome, PlanOutcome::NoFeasibleGrasp);
+    assert!(
+        matches!(
+            &wide_only.rejections[0].reason,
+            RejectReason::Collision { with, .. } if with.contains("finger") && with.contains("scene cloud")
+        ),
+        "{:?}",
+        wide_only.rejections
+    );
+    let out = plan(&planner(0.006), &[grasp], &sc);
+    assert_eq!(
+        out.outcome,
+        PlanOutcome::Planned { grasp_index: 0 },
+        "{:?}",
+        out.rejections
+    );
+    let traj = out.trajectory.expect("planned");
+    let finger = traj
+        .joint_names
+        .iter()
+        .position(|n| n == "left_finger_joint")
+        .expect("finger dof");
+    let approach: Vec<f64> = traj
+        .points
+        .iter()
+        .filter(|p| p.phase == Phase::Approach)
+        .map(|p| p.positions[finger])
+        .collect();
+    assert!(!approach.is_empty());
+    for v in approach {
+        assert!((v - (width + 0.006) / 2.0).abs() < 1e-9, "finger at {v}");
+    }
+    assert!(
+        QpPlanner::new(
+            RobotModel::ur5e_2f85(),
+            config(0.03),
+            Box::new(ParryChecker)
+        )
+        .is_err(),
+        "min_opening_margin above opening_margin is refused"
+    );
+}

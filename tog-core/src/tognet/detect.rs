@@ -1,7 +1,7 @@
 //! TOGNet as a [`GraspDetector`]: K region centres on the target (the guidance's seeds,
 //! topped up by farthest-point sampling over the target's points), one batched forward
 //! pass over their patches, decoding of the best (θ bin, anchor) cells of every region,
-//! then NMS, the gripper collision filter against the scene around the target, and the
+//! then the gripper collision filter against the scene around the target, NMS, and the
 //! top N.
 
 use nalgebra::Point3;
@@ -253,11 +253,13 @@ impl GraspDetector for TogNetDetector {
             max_width,
         )?;
         grasps.retain(|g| g.score >= self.config.min_score);
-        let mut grasps = grasps.nms(&self.config.nms);
+        // collisions before NMS: a cluster whose best member collides keeps its best
+        // free one (as the antipodal baselines do)
         if let Some(params) = self.config.collision {
             let filter = self.collision_filter(frame, &centres, params)?;
             grasps = filter.filter(&grasps);
         }
+        let mut grasps = grasps.nms(&self.config.nms);
         grasps.sort_by_score();
         Ok(grasps.top_k(self.config.max_grasps))
     }
