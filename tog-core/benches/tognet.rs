@@ -1,8 +1,8 @@
 //! TOGNet latency on 2 CPU cores (burn's `flex` backend), release build:
 //!
 //! - `detect_per_target`: the whole `GraspDetector::detect` on a 1280 × 720 frame, 16
-//!   region centres: patch cropping, one batched forward pass, decoding, NMS and the
-//!   collision filter against the scene around the target;
+//!   region centres: patch cropping, one batched forward pass, decoding, the collision
+//!   filter against the scene around the target and NMS;
 //! - `forward_16_patches` / `forward_1_patch`: the network alone (the default CPU path:
 //!   BatchNorm folded, im2col + one matrix product per layer), so the per-patch cost at
 //!   batch 16 is `forward_16_patches / 16`;
