@@ -936,11 +936,9 @@ impl Planner for QpPlanner {
             for flip in [false, true] {
                 // the full opening margin first; where the opened fingers would sweep
                 // into a neighbour on the approach, the narrow one
-                let mut margins = vec![c.opening_margin];
-                if c.min_opening_margin < c.opening_margin {
-                    margins.push(c.min_opening_margin);
-                }
-                for margin in margins {
+                let narrow =
+                    (c.min_opening_margin < c.opening_margin).then_some(c.min_opening_margin);
+                for margin in std::iter::once(c.opening_margin).chain(narrow) {
                     match self.attempt(&grasp, &q0, &collider, &obstacles, flip, margin)? {
                         Attempt::Plan(traj, reached) => {
                             tracing::debug!(grasp = i, flip, margin, "planned");
