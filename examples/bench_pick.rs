@@ -22,8 +22,10 @@
 //! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
-//! "s_per_episode","camera","shard","grasps_per_episode","rejections"}` (`rejections`: every
-//! rejection of the episodes that ended without a plan, by kind@stage). `--merge FILE...` sums such lines (the shards of a run,
+//! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode"}`
+//! (`rejections`: every rejection of the episodes that ended without a plan, by kind@stage;
+//! `ms_per_episode`: wall-clock time per stage, the scene's settling and render shared out
+//! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
 //! and any number of detector × guidance runs) per (detector, guidance, camera), prints a
 //! table and one JSON line per group, and draws them all in one chart.
 
@@ -121,6 +123,8 @@ struct Run {
     shards: Vec<String>,
     grasps: f64,
     rejections: BTreeMap<String, usize>,
+    /// stage → summed milliseconds (per-episode means × episodes)
+    ms: BTreeMap<String, f64>,
 }
 
 fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
@@ -156,6 +160,11 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
                 for (k, c) in f {
                     *run.rejections.entry(k.clone()).or_default() +=
                         c.as_u64().unwrap_or(0) as usize;
+                }
+            }
+            if let Some(f) = v["ms_per_episode"].as_object() {
+                for (k, ms) in f {
+                    *run.ms.entry(k.clone()).or_default() += ms.as_f64().unwrap_or(0.0) * n as f64;
                 }
             }
             run.shards
@@ -198,6 +207,9 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
                 "shards": run.shards,
                 "grasps_per_episode": run.grasps / run.episodes.max(1) as f64,
                 "rejections": run.rejections,
+                "ms_per_episode": run.ms.iter()
+                    .map(|(k, ms)| (k.clone(), ms / run.episodes.max(1) as f64))
+                    .collect::<BTreeMap<_, _>>(),
             })
         );
     }
@@ -295,15 +307,19 @@ fn episode(
     det: &dyn GraspDetector,
     planner: &QpPlanner,
     start: &[f64],
+    timing: &mut Timing,
 ) -> Result<(String, usize, Vec<String>)> {
     let world_to_base = robot_base_pose().inverse();
     let camera_to_base = *frame
         .camera_to_base()
         .ok_or_else(|| anyhow::anyhow!("frame without extrinsics"))?;
+    let t = Instant::now();
     let grasps: GraspSet = det.detect(frame, target)?;
+    timing.detect += t.elapsed().as_secs_f64();
     if grasps.is_empty() {
         return Ok(("no_grasp".into(), 0, Vec::new()));
     }
+    let t = Instant::now();
     let planning_scene = PlanningScene::from_frame(
         frame,
         Some(&target.mask),
@@ -315,6 +331,7 @@ fn episode(
         state: &RobotState::of(planner.robot(), start),
         scene: &planning_scene,
     })?;
+    timing.plan += t.elapsed().as_secs_f64();
     let rejections = if plan.trajectory.is_none() {
         for r in &plan.rejections {
             tracing::debug!(grasp = r.grasp_index, reason = ?r.reason, "rejected");
@@ -323,6 +340,7 @@ fn episode(
     } else {
         Vec::new()
     };
+    let t = Instant::now();
     let report = execute_plan(
         scene,
         id,
@@ -332,7 +350,32 @@ fn episode(
         &robot_base_pose(),
         &PickParams::default(),
     )?;
+    timing.execute += t.elapsed().as_secs_f64();
     Ok((report.outcome.class().to_string(), grasps.len(), rejections))
+}
+
+/// Wall-clock seconds per stage, summed over a run.
+#[derive(Default)]
+struct Timing {
+    /// settling and rendering the scenes (once per scene)
+    scene: f64,
+    detect: f64,
+    /// the planning scene and the planner
+    plan: f64,
+    /// the plan in DART (a scene rebuilt per episode)
+    execute: f64,
+}
+
+impl Timing {
+    fn per_episode_ms(&self, episodes: usize) -> serde_json::Value {
+        let n = episodes.max(1) as f64;
+        serde_json::json!({
+            "scene": 1e3 * self.scene / n,
+            "detect": 1e3 * self.detect / n,
+            "plan": 1e3 * self.plan / n,
+            "execute": 1e3 * self.execute / n,
+        })
+    }
 }
 
 fn chart(
@@ -414,10 +457,12 @@ fn main() -> Result<()> {
     // every rejection in the episodes that ended without a plan, by kind and stage
     let mut rejections: BTreeMap<String, usize> = BTreeMap::new();
     let mut grasps_total = 0usize;
+    let mut timing = Timing::default();
     let t0 = Instant::now();
     for k in scenes {
         let seed = args.seed + k as u64;
         let split = SPLITS[k % 3];
+        let t_scene = Instant::now();
         let settled = generate_settled(
             seed,
             &ClutterParams {
@@ -445,6 +490,7 @@ fn main() -> Result<()> {
         let frame = sensor
             .apply(&out.frame, seed)?
             .with_camera_to_base(world_to_base * camera);
+        timing.scene += t_scene.elapsed().as_secs_f64();
         for o in &scene.objects {
             let Some(((u, v), n)) = visible_center(&out.labels, o.id) else {
                 continue;
@@ -476,6 +522,7 @@ fn main() -> Result<()> {
                         det.as_ref(),
                         &planner,
                         &start,
+                        &mut timing,
                     ) {
                         Ok((c, n, why)) => {
                             grasps_total += n;
@@ -511,6 +558,10 @@ fn main() -> Result<()> {
         secs / episodes.max(1) as f64
     );
     println!(
+        "time per episode, ms: {}",
+        timing.per_episode_ms(episodes)
+    );
+    println!(
         "{:.1} grasps per episode; rejections in the no_feasible_plan episodes: {rejections:?}",
         grasps_total as f64 / episodes.max(1) as f64
     );
@@ -535,6 +586,7 @@ fn main() -> Result<()> {
                 "shard": format!("{}/{}", args.shard.0, args.shard.1),
                 "grasps_per_episode": grasps_total as f64 / episodes.max(1) as f64,
                 "rejections": rejections,
+                "ms_per_episode": timing.per_episode_ms(episodes),
             })
         );
     }

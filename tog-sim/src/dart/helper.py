@@ -264,6 +264,8 @@ def execute(spec_json):
     world.addSkeleton(robot)
     traj = spec["trajectory"]
     times = np.asarray(traj["times"])
+    traj_q = np.asarray(traj["positions"], dtype=float)
+    traj_v = np.asarray(traj["velocities"], dtype=float)
     phases = traj["phases"]
     kp, kp_finger = r["kp"], r["kp_finger"]
     dt = spec["dt"]
@@ -272,8 +274,17 @@ def execute(spec_json):
     base_body = robot.getBodyNode(0)
     robot_bodies = {robot.getBodyNode(b).getName() for b in range(robot.getNumBodyNodes())}
     target_body = skels[target].getBodyNode(0)
+    # the robot's links that can touch anything (not the base on its table): a step's
+    # contacts are read only when one of them is in collision (most steps of an episode
+    # have none, and reading ~30 resting contacts through dartpy costs more than the step)
+    watched = [
+        robot.getBodyNode(b)
+        for b in range(robot.getNumBodyNodes())
+        if robot.getBodyNode(b).getNumShapeNodes() > 0 and robot.getBodyNode(b).getName() != base_body.getName()
+    ]
     first_contact = {}
     heights = []
+    record = bool(spec.get("record", False))
     record_every = max(1, int(spec.get("record_every", 20)))
     frames = []
     step = 0
@@ -281,8 +292,8 @@ def execute(spec_json):
     closing = False
     z0 = [float(s.getBodyNode(0).getWorldTransform().translation()[2]) for s in skels]
     while t < end:
-        q_des = _interp(times, traj["positions"], t)
-        v_des = _interp(times, traj["velocities"], t) if t <= times[-1] else np.zeros(len(names))
+        q_des = _interp(times, traj_q, t)
+        v_des = _interp(times, traj_v, t) if t <= times[-1] else np.zeros(len(names))
         for i, d in enumerate(dofs):
             if i == finger_index:
                 continue
@@ -300,7 +311,8 @@ def execute(spec_json):
         phase = phases[max(k, 0)] if t <= times[-1] else "hold"
         closing = closing or phase == "close"
         result = world.getLastCollisionResult()
-        for c in result.getContacts():
+        touched = any(result.inCollision(b) for b in watched)
+        for c in result.getContacts() if touched else ():
             b1 = _body_owner(c.collisionObject1.getShapeFrame())
             b2 = _body_owner(c.collisionObject2.getShapeFrame())
             if b1 is None or b2 is None:
@@ -317,13 +329,14 @@ def execute(spec_json):
                 continue
             first_contact.setdefault(phase, {"link": n1, "with": s2, "time": t})
         if step % record_every == 0:
-            frames.append(
-                {
-                    "time": t,
-                    "q": [d.getPosition() for d in dofs],
-                    "objects": [s.getBodyNode(0).getWorldTransform().matrix().reshape(-1).tolist() for s in skels],
-                }
-            )
+            if record:
+                frames.append(
+                    {
+                        "time": t,
+                        "q": [d.getPosition() for d in dofs],
+                        "objects": [s.getBodyNode(0).getWorldTransform().matrix().reshape(-1).tolist() for s in skels],
+                    }
+                )
             heights.append([float(s.getBodyNode(0).getWorldTransform().translation()[2]) for s in skels])
     # what is between the fingers: each object's contact with both finger bodies now
     touching = {}
@@ -346,6 +359,6 @@ def execute(spec_json):
             "z_max": np.max(np.asarray(heights), axis=0).tolist() if heights else z1,
             "held": held,
             "finger_positions": [f.getPosition() for f in fingers],
-            "frames": frames if spec.get("record", False) else [],
+            "frames": frames,
         }
     )
