@@ -8,6 +8,11 @@
 //! - closing region (what the jaws close on): `x ∈ [d − L, d]`, `|y| < w/2`;
 //!
 //! with `L` = finger length, `f` = finger width, `h` = height and `a` = approach distance.
+//!
+//! A model with a [`Housing`] (the gripper's body behind the fingers, as a robot's URDF
+//! has it) replaces the thin palm by that box, `x ∈ [d − L − ℓ, d − L]` with the
+//! housing's width and height (at least the fingers'), and the corridor behind it takes
+//! the same cross-section: the body sweeps through it on the approach.
 
 use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -28,6 +33,21 @@ pub struct GripperModel {
     pub height: f64,
     /// Length of the corridor behind the palm that must be free for the approach.
     pub approach_distance: f64,
+    /// The body behind the fingers; `None`: a palm as thick as a finger and as wide as
+    /// the open jaws (graspnet-baseline's model-free model).
+    pub housing: Option<Housing>,
+}
+
+/// The gripper's body behind the fingers, a box centred on the approach axis, metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Housing {
+    /// Along the approach, back from the fingers' base.
+    pub length: f64,
+    /// Along the closing axis, full width.
+    pub width: f64,
+    /// Along the height axis, full height.
+    pub height: f64,
 }
 
 impl Default for GripperModel {
@@ -114,7 +134,10 @@ impl GripperBoxes {
 
 impl GripperModel {
     /// A Robotiq 2F-85: 85 mm stroke, 22 mm wide pads, 10 mm thick fingers reaching 50 mm
-    /// past the palm; 5 cm approach corridor as graspnet-baseline's inference filter.
+    /// past the body; the body 10 cm long, 13 cm across the closing axis and 7.5 cm high
+    /// (the `gripper_base` box of tog-planning's UR5e + 2F-85 URDF, so that the detectors'
+    /// filter and the planner see the same gripper); 5 cm approach corridor as
+    /// graspnet-baseline's inference filter.
     pub fn robotiq_2f85() -> Self {
         Self {
             max_width: 0.085,
@@ -122,6 +145,11 @@ impl GripperModel {
             finger_length: 0.05,
             height: 0.022,
             approach_distance: 0.05,
+            housing: Some(Housing {
+                length: 0.10,
+                width: 0.13,
+                height: 0.075,
+            }),
         }
     }
 
@@ -134,6 +162,7 @@ impl GripperModel {
             finger_length: 0.06,
             height: 0.02,
             approach_distance: 0.03,
+            housing: None,
         }
     }
 
@@ -146,7 +175,14 @@ impl GripperModel {
             ("height", self.height),
             ("approach_distance", self.approach_distance),
         ];
-        for (name, v) in dims {
+        let housing = self.housing.iter().flat_map(|h| {
+            [
+                ("housing.length", h.length),
+                ("housing.width", h.width),
+                ("housing.height", h.height),
+            ]
+        });
+        for (name, v) in dims.into_iter().chain(housing) {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::invalid_argument(
                     "gripper",
@@ -166,13 +202,22 @@ impl GripperModel {
             self.approach_distance,
         );
         let hw = width / 2.0;
+        // the palm's length and half cross-section
+        let (p, py, pz) = match self.housing {
+            None => (f, hw + f, hh),
+            Some(h) => (
+                h.length,
+                (h.width / 2.0).max(hw + f),
+                (h.height / 2.0).max(hh),
+            ),
+        };
         GripperBoxes {
             left: GripperBox::from_bounds([depth - l, -hw - f, -hh], [depth, -hw, hh]),
             right: GripperBox::from_bounds([depth - l, hw, -hh], [depth, hw + f, hh]),
-            palm: GripperBox::from_bounds([depth - l - f, -hw - f, -hh], [depth - l, hw + f, hh]),
+            palm: GripperBox::from_bounds([depth - l - p, -py, -pz], [depth - l, py, pz]),
             approach: GripperBox::from_bounds(
-                [depth - l - f - a, -hw - f, -hh],
-                [depth - l - f, hw + f, hh],
+                [depth - l - p - a, -py, -pz],
+                [depth - l - p, py, pz],
             ),
             closing: GripperBox::from_bounds([depth - l, -hw, -hh], [depth, hw, hh]),
         }
@@ -180,11 +225,11 @@ impl GripperModel {
 
     /// Radius of a sphere around the grasp point that contains every box.
     pub fn bounding_radius(&self, width: f64, depth: f64) -> f64 {
-        let back = self.finger_length + self.finger_width + self.approach_distance - depth;
-        let x = back.max(depth.abs());
-        let y = width / 2.0 + self.finger_width;
-        let z = self.height / 2.0;
-        (x * x + y * y + z * z).sqrt()
+        let b = self.boxes(width, depth);
+        [b.left, b.right, b.palm, b.approach]
+            .iter()
+            .map(|bx| (bx.center.coords.abs() + bx.half_extents).norm())
+            .fold(0.0, f64::max)
     }
 }
 
@@ -194,7 +239,10 @@ mod tests {
 
     #[test]
     fn boxes_tile_the_gripper() {
-        let g = GripperModel::robotiq_2f85();
+        let g = GripperModel {
+            housing: None,
+            ..GripperModel::robotiq_2f85()
+        };
         g.validate().expect("valid");
         let b = g.boxes(0.06, 0.02);
         // fingertips at x = depth, fingers 5 cm long
@@ -214,7 +262,56 @@ mod tests {
     }
 
     #[test]
+    fn a_housing_replaces_the_palm_and_widens_the_corridor() {
+        let g = GripperModel::robotiq_2f85();
+        let h = g.housing.expect("the 2F-85 has a body");
+        let b = g.boxes(0.04, 0.02);
+        // the body spans 10 cm back from the fingers' base at x = depth - L = -0.03
+        assert!((b.palm.center.x + b.palm.half_extents.x + 0.03).abs() < 1e-12);
+        assert!((2.0 * b.palm.half_extents.x - h.length).abs() < 1e-12);
+        assert!((2.0 * b.palm.half_extents.y - h.width).abs() < 1e-12);
+        assert!((2.0 * b.palm.half_extents.z - h.height).abs() < 1e-12);
+        // a neighbour 5 cm to the side, 5 cm above the grasp point, hits the body but
+        // would pass the thin palm
+        let neighbour = Point3::new(-0.05, 0.05, 0.0);
+        assert!(b.palm.contains(&neighbour));
+        let thin = GripperModel { housing: None, ..g };
+        let tb = thin.boxes(0.04, 0.02);
+        assert!(!tb.palm.contains(&neighbour) && !tb.approach.contains(&neighbour));
+        // the corridor starts behind the body with its cross-section
+        assert!((b.approach.center.x + b.approach.half_extents.x - (-0.13)).abs() < 1e-12);
+        assert_eq!(b.approach.half_extents.y, b.palm.half_extents.y);
+        // fingers and closing region are the thin model's
+        assert_eq!(
+            (b.left, b.right, b.closing),
+            (tb.left, tb.right, tb.closing)
+        );
+        // a jaw opened wider than the body keeps the body around the fingers
+        let wide = GripperModel {
+            housing: Some(Housing { width: 0.02, ..h }),
+            ..g
+        }
+        .boxes(0.08, 0.02);
+        assert!((wide.palm.half_extents.y - (0.04 + g.finger_width)).abs() < 1e-12);
+        let r = g.bounding_radius(0.04, 0.02);
+        for bx in [b.left, b.right, b.palm, b.approach] {
+            assert!((bx.center.coords.abs() + bx.half_extents).norm() <= r + 1e-12);
+        }
+        assert!(GripperModel::graspnet_baseline().housing.is_none());
+    }
+
+    #[test]
     fn invalid_dimensions_are_rejected() {
+        let g = GripperModel {
+            housing: Some(Housing {
+                length: 0.1,
+                width: f64::NAN,
+                height: 0.07,
+            }),
+            ..GripperModel::default()
+        };
+        let e = g.validate().expect_err("NaN housing").to_string();
+        assert!(e.contains("housing.width"), "{e}");
         let g = GripperModel {
             finger_length: -0.01,
             ..GripperModel::default()

@@ -36,7 +36,7 @@ pub use detector::GraspDetector;
 pub use error::{Error, Result};
 pub use frame::RgbdFrame;
 pub use grasp::{Grasp, GraspSet};
-pub use gripper::GripperModel;
+pub use gripper::{GripperModel, Housing};
 pub use images::{DepthImage, LabelImage, Mask, RgbImage};
 pub use nms::NmsParams;
 pub use patch::{PatchBatch, PatchParams, crop_patches};

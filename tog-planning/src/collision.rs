@@ -313,7 +313,7 @@ impl CollisionChecker for ParryChecker {
 }
 
 /// A point cloud reduced to occupied voxels, each checked as the ball of radius
-/// `voxel / 2` about its centre, and hashed for neighbourhood queries.
+/// `voxel / 2` about the mean of its points, and hashed for neighbourhood queries.
 #[derive(Clone, Debug, Default)]
 pub struct VoxelCloud {
     voxel: f64,
@@ -339,20 +339,22 @@ impl VoxelCloud {
                 (p.z / s).floor() as i64,
             ]
         };
-        let mut seen = std::collections::HashSet::new();
-        let mut centres = Vec::new();
+        // each voxel's ball sits at the mean of its points: on the observed surface, where
+        // the voxel's centre may lie up to half a diagonal off it (a 1 cm grid moves
+        // surfaces by up to ±8.7 mm)
+        let mut index: HashMap<[i64; 3], usize> = HashMap::new();
+        let mut sums: Vec<(Vector3<f64>, f64)> = Vec::new();
         for p in points {
             if p.coords.iter().all(|v| v.is_finite()) {
-                let k = key(&p, voxel);
-                if seen.insert(k) {
-                    centres.push(Point3::new(
-                        (k[0] as f64 + 0.5) * voxel,
-                        (k[1] as f64 + 0.5) * voxel,
-                        (k[2] as f64 + 0.5) * voxel,
-                    ));
-                }
+                let i = *index.entry(key(&p, voxel)).or_insert_with(|| {
+                    sums.push((Vector3::zeros(), 0.0));
+                    sums.len() - 1
+                });
+                sums[i].0 += p.coords;
+                sums[i].1 += 1.0;
             }
         }
+        let centres: Vec<Point3<f64>> = sums.iter().map(|(s, n)| Point3::from(s / *n)).collect();
         let cell = voxel * 8.0;
         let mut cells: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
         for (i, c) in centres.iter().enumerate() {
@@ -370,7 +372,7 @@ impl VoxelCloud {
     pub fn voxel(&self) -> f64 {
         self.voxel
     }
-    /// Occupied voxel centres.
+    /// The balls' centres: the mean of each occupied voxel's points.
     pub fn centres(&self) -> &[Point3<f64>] {
         &self.centres
     }

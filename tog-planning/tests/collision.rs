@@ -219,6 +219,43 @@ fn cloud_voxels_and_the_target_are_separate_obstacles() {
     );
 }
 
+#[test]
+fn voxel_balls_sit_on_the_observed_surface() {
+    // a flat patch at z = 0.0012, inside the voxel [0, 0.01)³: the grid centre would put
+    // the ball at z = 0.005, 3.8 mm above the surface; its points' mean keeps it on it
+    let patch: Vec<Point3<f64>> = (0..5)
+        .flat_map(|i| {
+            (0..5).map(move |j| {
+                Point3::new(0.001 + 0.002 * i as f64, 0.001 + 0.002 * j as f64, 0.0012)
+            })
+        })
+        .collect();
+    let lone = Point3::new(0.034, 0.021, 0.0);
+    let cloud = VoxelCloud::new(
+        patch
+            .iter()
+            .copied()
+            .chain([lone, Point3::new(f64::NAN, 0.0, 0.0)]),
+        0.01,
+    )
+    .expect("valid");
+    assert_eq!(
+        cloud.len(),
+        2,
+        "one ball per occupied voxel, the NaN point skipped"
+    );
+    let c = cloud.centres()[0];
+    assert!(
+        (c - Point3::new(0.005, 0.005, 0.0012)).norm() < 1e-12,
+        "{c}"
+    );
+    assert!((cloud.centres()[1] - lone).norm() < 1e-12);
+    assert_eq!(
+        cloud.within(&Point3::new(0.005, 0.005, 0.004), 0.003),
+        vec![0]
+    );
+}
+
 #[cfg(feature = "coal")]
 #[test]
 fn parry_and_coal_agree() {
