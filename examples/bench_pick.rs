@@ -557,10 +557,7 @@ fn main() -> Result<()> {
         100.0 * rate,
         secs / episodes.max(1) as f64
     );
-    println!(
-        "time per episode, ms: {}",
-        timing.per_episode_ms(episodes)
-    );
+    println!("time per episode, ms: {}", timing.per_episode_ms(episodes));
     println!(
         "{:.1} grasps per episode; rejections in the no_feasible_plan episodes: {rejections:?}",
         grasps_total as f64 / episodes.max(1) as f64
