@@ -299,14 +299,23 @@ fn detector(name: &str) -> Result<Box<dyn GraspDetector>> {
 
 /// One episode: the outcome class (or `error`), the number of grasps detected and,
 /// when no grasp could be planned, why each was rejected ([`tog::planning::RejectReason::class`]).
+/// The run's detector and planner, and the arm's start configuration.
+struct Pipeline<'a> {
+    det: &'a dyn GraspDetector,
+    planner: &'a QpPlanner,
+    start: &'a [f64],
+}
+
 fn episode(
     scene: &TabletopScene,
     frame: &tog::core::RgbdFrame,
     target: &Target,
     id: u16,
-    det: &dyn GraspDetector,
-    planner: &QpPlanner,
-    start: &[f64],
+    Pipeline {
+        det,
+        planner,
+        start,
+    }: &Pipeline,
     timing: &mut Timing,
 ) -> Result<(String, usize, Vec<String>)> {
     let world_to_base = robot_base_pose().inverse();
@@ -514,16 +523,12 @@ fn main() -> Result<()> {
                     "no_grasp".to_string()
                 }
                 Ok(target) => {
-                    match episode(
-                        &scene,
-                        &frame,
-                        &target,
-                        o.id,
-                        det.as_ref(),
-                        &planner,
-                        &start,
-                        &mut timing,
-                    ) {
+                    let pipeline = Pipeline {
+                        det: det.as_ref(),
+                        planner: &planner,
+                        start: &start,
+                    };
+                    match episode(&scene, &frame, &target, o.id, &pipeline, &mut timing) {
                         Ok((c, n, why)) => {
                             grasps_total += n;
                             for r in why {
