@@ -741,8 +741,8 @@ mod tests {
             .as_ref()
             .and_then(|p| p.position.as_ref())
             .expect("tail");
-        let g = GripperModel::robotiq_2f85();
-        let palm_back = 0.02 - g.finger_length - g.finger_width;
+        let palm = GripperModel::robotiq_2f85().boxes(0.05, 0.02).palm;
+        let palm_back = palm.center.x - palm.half_extents.x;
         assert!(
             (tail.x - (palm_back - ARROW_LENGTH)).abs() < 1e-9,
             "{tail:?}"
