@@ -297,8 +297,6 @@ fn detector(name: &str) -> Result<Box<dyn GraspDetector>> {
     })
 }
 
-/// One episode: the outcome class (or `error`), the number of grasps detected and,
-/// when no grasp could be planned, why each was rejected ([`tog::planning::RejectReason::class`]).
 /// The run's detector and planner, and the arm's start configuration.
 struct Pipeline<'a> {
     det: &'a dyn GraspDetector,
@@ -306,6 +304,8 @@ struct Pipeline<'a> {
     start: &'a [f64],
 }
 
+/// One episode: the outcome class (or `error`), the number of grasps detected and,
+/// when no grasp could be planned, why each was rejected ([`tog::planning::RejectReason::class`]).
 fn episode(
     scene: &TabletopScene,
     frame: &tog::core::RgbdFrame,
@@ -500,6 +500,11 @@ fn main() -> Result<()> {
             .apply(&out.frame, seed)?
             .with_camera_to_base(world_to_base * camera);
         timing.scene += t_scene.elapsed().as_secs_f64();
+        let pipeline = Pipeline {
+            det: det.as_ref(),
+            planner: &planner,
+            start: &start,
+        };
         for o in &scene.objects {
             let Some(((u, v), n)) = visible_center(&out.labels, o.id) else {
                 continue;
@@ -523,11 +528,6 @@ fn main() -> Result<()> {
                     "no_grasp".to_string()
                 }
                 Ok(target) => {
-                    let pipeline = Pipeline {
-                        det: det.as_ref(),
-                        planner: &planner,
-                        start: &start,
-                    };
                     match episode(&scene, &frame, &target, o.id, &pipeline, &mut timing) {
                         Ok((c, n, why)) => {
                             grasps_total += n;
