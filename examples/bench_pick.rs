@@ -18,8 +18,11 @@
 //! cargo run --release --example bench_pick -- --merge a.jsonl b.jsonl --png docs/bench_pick.png
 //! ```
 //!
-//! Detectors: `tognet` (shipped weights), `target-antipodal`, `scene-antipodal` (+ mask),
-//! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). Prints successes / episodes
+//! Detectors: `tognet` (shipped weights; `--tognet-config '{"fit_width": null}'` changes
+//! fields of its `TogNetDetectorConfig`), `target-antipodal`, `scene-antipodal` (+ mask),
+//! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). With
+//! `RUST_LOG=bench_pick=debug` every episode also logs its executed grasp (score, width,
+//! tilt, the target's points between the jaws) and how the fingers ended. Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
 //! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode"}`
@@ -38,20 +41,22 @@ use std::time::Instant;
 use anyhow::{Result, bail};
 use clap::Parser;
 use image::{Rgb, RgbImage};
-use tog::core::tognet::TogNetDetector;
+use tog::core::nalgebra::{Isometry3, Point3, Vector3};
+use tog::core::tognet::{TogNet, TogNetDetector, TogNetDetectorConfig};
 use tog::core::{
-    AntipodalConfig, AntipodalDetector, CameraIntrinsics, GraspDetector, GraspSet, Target,
+    AntipodalConfig, AntipodalDetector, CameraIntrinsics, Grasp, GraspDetector, GraspSet,
+    GripperModel, PointCloud, Target,
 };
 use tog::guidance::{Cue, Guidance, MaskGuidance};
 use tog::planning::{
-    ParryChecker, PlanRequest, Planner, PlannerConfig, PlanningScene, QpPlanner, RobotModel,
-    RobotState, UR5E_2F85_URDF,
+    ParryChecker, PlanOutcome, PlanRequest, Planner, PlannerConfig, PlanningScene, QpPlanner,
+    RobotModel, RobotState, UR5E_2F85_URDF,
 };
 use tog::plugins::ClickGuidance;
 use tog::sim::{
-    ClutterParams, ObservationView, PickParams, SceneMasked, SensorModel, Split, TabletopScene,
-    ViewParams, WristCamera, execute_plan, generate_settled, render, robot_base_pose,
-    sample_camera_pose, visible_center,
+    ClutterParams, ObservationView, PickParams, PickReport, SceneMasked, SensorModel, Split,
+    TabletopScene, ViewParams, WristCamera, execute_plan, generate_settled, render,
+    robot_base_pose, sample_camera_pose, visible_center,
 };
 
 const HOME: [f64; 7] = tog::planning::UR5E_READY;
@@ -87,6 +92,10 @@ struct Args {
     /// One JSON line last.
     #[arg(long)]
     json: bool,
+    /// TOGNet's detector settings as JSON, the fields of `TogNetDetectorConfig` to
+    /// change, e.g. `'{"per_region": 30, "fit_width": null}'`.
+    #[arg(long, default_value = "{}")]
+    tognet_config: String,
     /// Sum the JSON lines in these files instead of running (see the module docs).
     #[arg(long, num_args = 1..)]
     merge: Vec<PathBuf>,
@@ -279,9 +288,13 @@ fn table_chart(
     common::save_png(&img, path)
 }
 
-fn detector(name: &str) -> Result<Box<dyn GraspDetector>> {
+fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
     Ok(match name {
-        "tognet" => Box::new(TogNetDetector::pretrained()?),
+        "tognet" => {
+            let config: TogNetDetectorConfig = serde_json::from_str(tognet_config)
+                .map_err(|e| anyhow::anyhow!("--tognet-config {tognet_config:?}: {e}"))?;
+            Box::new(TogNetDetector::new(TogNet::pretrained()?, config)?)
+        }
         "target-antipodal" => Box::new(AntipodalDetector::new(AntipodalConfig::default())?),
         "scene-antipodal" => Box::new(SceneMasked::new(AntipodalDetector::new(AntipodalConfig {
             num_samples: 3000,
@@ -360,7 +373,66 @@ fn episode(
         &PickParams::default(),
     )?;
     timing.execute += t.elapsed().as_secs_f64();
+    if tracing::enabled!(tracing::Level::DEBUG)
+        && let PlanOutcome::Planned { grasp_index } = plan.outcome
+        && let Some(g) = grasps.as_slice().get(grasp_index)
+    {
+        log_executed(frame, target, g, grasp_index, &camera_to_base, &report)?;
+    }
     Ok((report.outcome.class().to_string(), grasps.len(), rejections))
+}
+
+/// Logs (at debug) the executed grasp and the target's observed points in its frame:
+/// how many lie between the jaws, their middle and extent across the jaws, their top
+/// along the approach; and how the fingers ended. Tells why a pick missed.
+fn log_executed(
+    frame: &tog::core::RgbdFrame,
+    target: &Target,
+    g: &Grasp,
+    grasp_index: usize,
+    camera_to_base: &Isometry3<f64>,
+    report: &PickReport,
+) -> Result<()> {
+    let gb = g.transformed(camera_to_base);
+    let rt = g.rotation.transpose();
+    let local: Vec<_> = PointCloud::from_frame_masked(frame, &target.mask)?
+        .points()
+        .iter()
+        .map(|p| rt * (p - g.point()))
+        .collect();
+    let closing = GripperModel::robotiq_2f85().boxes(g.width, g.depth).closing;
+    let inside: Vec<_> = local
+        .iter()
+        .filter(|q| closing.contains(&Point3::from(**q)))
+        .collect();
+    let (ymin, ymax) = inside
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), q| {
+            (a.min(q.y), b.max(q.y))
+        });
+    let xmin = inside.iter().map(|q| q.x).fold(f64::INFINITY, f64::min);
+    tracing::debug!(
+        target_points = local.len(),
+        between_jaws = inside.len(),
+        y_mid_mm = 1e3 * (ymin + ymax) / 2.0,
+        y_span_mm = 1e3 * (ymax - ymin),
+        top_x_mm = 1e3 * xmin,
+        "target in the grasp frame"
+    );
+    let tilt = gb.approach().angle(&-Vector3::z()).to_degrees();
+    tracing::debug!(
+        grasp_index,
+        score = g.score,
+        width_mm = 1e3 * g.width,
+        depth_mm = 1e3 * g.depth,
+        tilt_deg = tilt,
+        max_lift_cm = 1e2 * report.target_max_lift,
+        fingers_mm = ?report.finger_positions.iter().map(|p| (1e4 * p).round() / 10.0).collect::<Vec<_>>(),
+        held = ?report.held,
+        contacts = ?report.contacts,
+        "executed"
+    );
+    Ok(())
 }
 
 /// Wall-clock seconds per stage, summed over a run.
@@ -430,7 +502,7 @@ fn main() -> Result<()> {
     if !matches!(args.guidance.as_str(), "mask" | "click") {
         bail!("--guidance must be mask or click, not {:?}", args.guidance);
     }
-    let det = detector(&args.detector)?;
+    let det = detector(&args.detector, &args.tognet_config)?;
     let planner = QpPlanner::new(
         RobotModel::ur5e_2f85(),
         PlannerConfig {

@@ -44,11 +44,15 @@ mod common;
 #[command(about = "Train TOGNet on region-focal shards")]
 struct Args {
     /// Folder of `region_%04d.npz` shards.
-    #[arg(long)]
-    data: PathBuf,
+    #[arg(long, required_unless_present = "replot")]
+    data: Option<PathBuf>,
     /// Where the trained weights go (safetensors).
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "replot")]
+    out: Option<PathBuf>,
+    /// Only draw the loss curves of an earlier run's `CSV` into `PNG`, e.g.
+    /// `--replot docs/tognet_loss.csv docs/tognet_loss.png`.
+    #[arg(long, num_args = 2, value_names = ["CSV", "PNG"], conflicts_with_all = ["data", "out"])]
+    replot: Option<Vec<PathBuf>>,
     /// Time budget, minutes (the cosine schedule spans it).
     #[arg(long)]
     minutes: Option<f64>,
@@ -179,12 +183,18 @@ fn validate(net: &TogNet, root: &Path, scenes: &[u32], views: usize) -> Result<f
 fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
-    let ckpt = args.out.with_extension("ckpt");
-    let csv_path = args.out.with_extension("loss.csv");
-    let png_path = args.out.with_extension("loss.png");
+    if let Some(paths) = &args.replot {
+        return common::plot_loss_csv(&paths[0], &paths[1]);
+    }
+    let (Some(data), Some(out)) = (args.data.clone(), args.out.clone()) else {
+        bail!("--data and --out are needed to train");
+    };
+    let ckpt = out.with_extension("ckpt");
+    let csv_path = out.with_extension("loss.csv");
+    let png_path = out.with_extension("loss.png");
     let held_out: BTreeSet<u32> = args.val_scenes.iter().copied().collect();
 
-    let shard = load_shards(&args.data, &held_out)?;
+    let shard = load_shards(&data, &held_out)?;
     let n = shard.len();
     if n < args.batch {
         bail!("only {n} training patches for a batch of {}", args.batch);
@@ -229,7 +239,7 @@ fn main() -> Result<()> {
         .count();
     eprintln!(
         "{n} training patches ({labelled} with labels) from {}; {:.3} GMAC/patch",
-        args.data.display(),
+        data.display(),
         config.macs_per_patch() as f64 / 1e9
     );
 
@@ -355,7 +365,7 @@ fn main() -> Result<()> {
         };
         std::fs::write(ckpt.join("state.json"), serde_json::to_string_pretty(&st)?)?;
         let net = TogNet::new(&model, config.clone());
-        net.save(&args.out)?;
+        net.save(&out)?;
         if let (Some(root), false) = (&args.val_data, args.val_scenes.is_empty()) {
             let t = Instant::now();
             last_val = validate(&net, root, &args.val_scenes, args.val_views)?;
@@ -391,11 +401,11 @@ fn main() -> Result<()> {
         "wall_s": wall,
         "samples_per_s": epoch_rates,
         "val_ap": last_val,
-        "out": args.out,
+        "out": out,
     });
     eprintln!(
         "trained {step} steps ({samples} samples) in {wall:.0} s; weights in {}",
-        args.out.display()
+        out.display()
     );
     if args.json {
         println!("{summary}");

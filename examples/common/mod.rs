@@ -205,8 +205,10 @@ pub fn plot_loss_csv(csv: &std::path::Path, png: &std::path::Path) -> anyhow::Re
             val.push((step, v));
         }
     }
-    let (w, h) = (900u32, 520u32);
+    // the legend goes right of the plot (and of the AP axis), where no curve runs
+    let (w, h) = (1080u32, 520u32);
     let (left, right, top, bottom) = (70.0, 830.0, 30.0, 470.0);
+    let legend_x = right as i64 + 64;
     let mut img = image::RgbImage::from_pixel(w, h, image::Rgb([255, 255, 255]));
     let max_step = data
         .iter()
@@ -273,7 +275,7 @@ pub fn plot_loss_csv(csv: &std::path::Path, png: &std::path::Path) -> anyhow::Re
         }
         draw_text(
             &mut img,
-            right as i64 - 200,
+            legend_x,
             top as i64 + 4 + 18 * k as i64,
             header[series[k]],
             c,
@@ -313,7 +315,7 @@ pub fn plot_loss_csv(csv: &std::path::Path, png: &std::path::Path) -> anyhow::Re
         }
         draw_text(
             &mut img,
-            right as i64 - 200,
+            legend_x,
             top as i64 + 4 + 18 * data.len() as i64,
             "VAL AP %",
             c,

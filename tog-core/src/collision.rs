@@ -2,8 +2,9 @@
 //! model-free collision detector.
 //!
 //! The scene cloud is voxelised; for each grasp the voxel points are moved into the
-//! grasp frame and counted inside the fingers, the palm and the approach corridor
-//! ([`crate::gripper`]). A grasp **collides** when that count, divided by the parts'
+//! grasp frame and counted inside the fingers (opened [`CollisionParams::opening_margin`]
+//! wider than the grasp, as a robot opens them before it closes), the palm and the
+//! approach corridor ([`crate::gripper`]). A grasp **collides** when that count, divided by the parts'
 //! volume in voxels, exceeds `collision_thresh` (graspnet-baseline's "IoU"); it is
 //! **empty** when fewer than `max(min_inner_points, empty_thresh · closing volume in
 //! voxels)` points lie between the fingers, i.e. the jaws would close on nothing.
@@ -56,6 +57,11 @@ pub struct CollisionParams {
     /// The fingers, palm and corridor are inflated by this much for the checks, metres:
     /// a voxelised cloud cannot see penetrations finer than its voxels.
     pub safety_margin: f64,
+    /// The fingers are checked opened this much wider than the grasp's width (up to the
+    /// gripper's `max_width`), metres: a robot opens the jaws past the object before it
+    /// closes them (`tog_planning::QpPlanner` by at least 6 mm). The closing region
+    /// (for the empty check) stays at the grasp's width.
+    pub opening_margin: f64,
 }
 
 impl Default for CollisionParams {
@@ -69,6 +75,7 @@ impl Default for CollisionParams {
             plane_clearance: 0.002,
             hidden_tolerance: 0.01,
             safety_margin: 0.0015,
+            opening_margin: 0.006,
         }
     }
 }
@@ -197,6 +204,15 @@ impl CollisionFilter {
                 format!("must be finite and > 0 metres, got {}", params.voxel_size),
             ));
         }
+        if !(params.opening_margin.is_finite() && params.opening_margin >= 0.0) {
+            return Err(crate::Error::invalid_argument(
+                "opening_margin",
+                format!(
+                    "must be finite and >= 0 metres, got {}",
+                    params.opening_margin
+                ),
+            ));
+        }
         let pts = voxel_downsample(scene_points, params.voxel_size);
         Ok(Self {
             params,
@@ -230,14 +246,18 @@ impl CollisionFilter {
     /// Checks one grasp (its width and depth; the gripper's own height and finger sizes).
     pub fn check(&self, grasp: &Grasp) -> CollisionReport {
         let gm = &self.params.gripper;
-        let boxes = gm.boxes(grasp.width, grasp.depth);
+        let opened = (grasp.width + self.params.opening_margin)
+            .min(gm.max_width)
+            .max(grasp.width);
+        let boxes = gm.boxes(opened, grasp.depth);
         let solid = boxes.inflated(self.params.safety_margin);
+        let closing = gm.boxes(grasp.width, grasp.depth).closing;
         let rt: Matrix3<f64> = grasp.rotation.transpose();
         let t = grasp.point();
         let (mut colliding, mut inner) = (0usize, 0usize);
         self.scene.for_each_within(
             &t,
-            gm.bounding_radius(grasp.width, grasp.depth) + self.params.safety_margin,
+            gm.bounding_radius(opened, grasp.depth) + self.params.safety_margin,
             |_, p| {
                 let local = Point3::from(rt * (p - t));
                 if solid.left.contains(&local)
@@ -246,7 +266,7 @@ impl CollisionFilter {
                     || solid.approach.contains(&local)
                 {
                     colliding += 1;
-                } else if boxes.closing.contains(&local) {
+                } else if closing.contains(&local) {
                     inner += 1;
                 }
             },
@@ -259,7 +279,7 @@ impl CollisionFilter {
         let collides = colliding as f64 / (gripper_volume / voxel_volume + 1e-6)
             > self.params.collision_thresh;
         let empty_by_volume =
-            (inner as f64) < self.params.empty_thresh * boxes.closing.volume() / voxel_volume;
+            (inner as f64) < self.params.empty_thresh * closing.volume() / voxel_volume;
         let empty = inner < self.params.min_inner_points || empty_by_volume;
         let to_camera = |b: &GripperBox, x: f64, y: f64, z: f64| {
             let local = b.center
@@ -379,6 +399,56 @@ mod tests {
         // so deep that the fingertips hit the table 4 cm below the top face
         let deep = f.check(&top_down(0.0, 0.06, 0.045));
         assert!(deep.collides, "{deep:?}");
+    }
+
+    #[test]
+    fn the_fingers_are_checked_opened_past_the_grasp_width() {
+        // a neighbour's wall of points 2.5 mm outside the right finger of a 6 cm grasp
+        // on the cube: free when the fingers stay at 6 cm, a collision once they open by
+        // the default 6 mm (3 mm a side) before closing
+        let mut pts = cube_scene();
+        let wall_x = 0.03 + 0.0085 + 0.0015 + 0.0025;
+        for j in -10..=10 {
+            for k in 0..=10 {
+                pts.push(Point3::new(
+                    wall_x,
+                    0.002 * j as f64,
+                    0.48 + 0.002 * k as f64,
+                ));
+            }
+        }
+        let grasp = top_down(0.0, 0.06, 0.015);
+        let at_width = CollisionFilter::new(
+            &pts,
+            CollisionParams {
+                opening_margin: 0.0,
+                ..CollisionParams::default()
+            },
+        )
+        .expect("valid");
+        assert!(
+            at_width.check(&grasp).is_free(),
+            "{:?}",
+            at_width.check(&grasp)
+        );
+        let opened = CollisionFilter::new(&pts, CollisionParams::default()).expect("valid");
+        let r = opened.check(&grasp);
+        assert!(r.collides, "{r:?}");
+        // the closing region (and so the empty check) stays at the grasp's width
+        assert_eq!(r.inner_points, at_width.check(&grasp).inner_points);
+    }
+
+    #[test]
+    fn a_negative_opening_margin_is_refused() {
+        let err = CollisionFilter::new(
+            &cube_scene(),
+            CollisionParams {
+                opening_margin: -0.001,
+                ..CollisionParams::default()
+            },
+        )
+        .expect_err("negative margin");
+        assert!(err.to_string().contains("opening_margin"), "{err}");
     }
 
     #[test]

@@ -1,8 +1,9 @@
 //! TOGNet as a [`GraspDetector`]: K region centres on the target (the guidance's seeds,
 //! topped up by farthest-point sampling over the target's points), one batched forward
 //! pass over their patches, decoding of the best (θ bin, anchor) cells of every region,
-//! then the gripper collision filter against the scene around the target, NMS, and the
-//! top N.
+//! each opening narrowed to the target's observed points between the jaws
+//! ([`fit_width`], not in the paper), then the gripper collision filter against the scene
+//! around the target, NMS, and the top N.
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
@@ -17,6 +18,7 @@ use crate::detector::GraspDetector;
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::grasp::GraspSet;
+use crate::gripper::GripperModel;
 use crate::nms::NmsParams;
 use crate::patch::crop_patches;
 use crate::plane::{PlaneParams, fit_dominant_plane};
@@ -42,6 +44,12 @@ pub struct TogNetDetectorConfig {
     pub context: f64,
     /// At most this many grasps are returned.
     pub max_grasps: usize,
+    /// Narrows each grasp's opening to the target's observed points between its jaws,
+    /// `2 · max |y| + fit_width` (y along the closing axis from the grasp centre; the
+    /// training labels' convention is a 1 cm margin), never wider than predicted, before
+    /// the collision filter; `None` keeps the predicted widths. Not in the paper; see
+    /// [`fit_width`].
+    pub fit_width: Option<f64>,
 }
 
 impl Default for TogNetDetectorConfig {
@@ -54,6 +62,7 @@ impl Default for TogNetDetectorConfig {
             collision: Some(CollisionParams::default()),
             context: 0.15,
             max_grasps: 50,
+            fit_width: Some(0.01),
         }
     }
 }
@@ -117,6 +126,43 @@ pub fn decode_regions(
     Ok(out)
 }
 
+/// Narrows each grasp's opening to what `points` (the target's, camera frame) need: of
+/// the points inside the grasp's closing region (between the jaws at its width), the
+/// farthest from the grasp centre along the closing axis sets `width = 2 · max |y| +
+/// margin`, the annotation's convention. A grasp is never widened, and one with fewer
+/// than `min_points` points between its jaws keeps its width.
+///
+/// TOGNet's width head tends to the gripper's full opening (on the pick benchmark most
+/// executed grasps were decoded at 80-85 mm around objects 40-60 mm across); a camera
+/// looking down at the target sees its extent across the jaws directly, and an opening
+/// no wider than needed keeps the fingers off the neighbours.
+pub fn fit_width(
+    grasps: &GraspSet,
+    points: &[Point3<f64>],
+    gripper: &GripperModel,
+    margin: f64,
+    min_points: usize,
+) -> GraspSet {
+    grasps
+        .iter()
+        .map(|g| {
+            let closing = gripper.boxes(g.width, g.depth).closing;
+            let rt = g.rotation.transpose();
+            let t = g.point();
+            let (n, reach) = points
+                .iter()
+                .map(|p| Point3::from(rt * (p - t)))
+                .filter(|q| closing.contains(q))
+                .fold((0usize, 0.0f64), |(n, r), q| (n + 1, r.max(q.y.abs())));
+            let mut out = *g;
+            if n >= min_points.max(1) {
+                out.width = (2.0 * reach + margin).min(g.width);
+            }
+            out
+        })
+        .collect()
+}
+
 /// TOGNet as a grasp detector.
 #[derive(Debug, Clone)]
 pub struct TogNetDetector {
@@ -131,6 +177,18 @@ impl TogNetDetector {
             return Err(Error::invalid_argument(
                 "tognet detector config",
                 format!("num_regions, per_region and max_grasps must be > 0, got {config:?}"),
+            ));
+        }
+        if config
+            .fit_width
+            .is_some_and(|m| !(m.is_finite() && m >= 0.0))
+        {
+            return Err(Error::invalid_argument(
+                "tognet detector config",
+                format!(
+                    "fit_width must be a margin >= 0 m or None, got {:?}",
+                    config.fit_width
+                ),
             ));
         }
         if !(config.context.is_finite() && config.context >= 0.0) {
@@ -253,14 +311,96 @@ impl GraspDetector for TogNetDetector {
             max_width,
         )?;
         grasps.retain(|g| g.score >= self.config.min_score);
+        if let Some(margin) = self.config.fit_width {
+            let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
+            let gripper = self
+                .config
+                .collision
+                .map_or_else(GripperModel::robotiq_2f85, |c| c.gripper);
+            grasps = fit_width(&grasps, cloud.points(), &gripper, margin, 3);
+        }
         // collisions before NMS: a cluster whose best member collides keeps its best
         // free one (as the antipodal baselines do)
         if let Some(params) = self.config.collision {
             let filter = self.collision_filter(frame, &centres, params)?;
+            if tracing::enabled!(tracing::Level::DEBUG) {
+                let reports: Vec<_> = grasps.iter().map(|g| filter.check(g)).collect();
+                let count = |f: fn(&crate::CollisionReport) -> bool| {
+                    reports.iter().filter(|r| f(r)).count()
+                };
+                tracing::debug!(
+                    candidates = reports.len(),
+                    free = count(|r| r.is_free()),
+                    collides = count(|r| r.collides),
+                    empty = count(|r| r.empty),
+                    below_support = count(|r| r.below_support),
+                    hidden = count(|r| r.hidden),
+                    "collision filter"
+                );
+            }
             grasps = filter.filter(&grasps);
         }
         let mut grasps = grasps.nms(&self.config.nms);
         grasps.sort_by_score();
         Ok(grasps.top_k(self.config.max_grasps))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grasp::Grasp;
+    use nalgebra::{Isometry3, Vector3};
+
+    fn grasp(width: f64) -> Grasp {
+        // approach +x, closing +y, grasp point at the origin
+        Grasp::from_pose(&Isometry3::identity(), width, 0.02, 1.0)
+    }
+
+    #[test]
+    fn fit_width_narrows_to_the_points_between_the_jaws() {
+        let gripper = GripperModel::robotiq_2f85();
+        // an object spanning y in [-0.02, 0.015] between the jaws (x from 0 back to
+        // -0.04), a neighbour's point beyond the finger at y = 0.06 and one behind the
+        // fingers' base
+        let mut points: Vec<Point3<f64>> = (0..=35)
+            .flat_map(|i| {
+                (0..5).map(move |k| Point3::new(-0.01 * k as f64, -0.02 + 0.001 * i as f64, 0.0))
+            })
+            .collect();
+        points.push(Point3::new(0.0, 0.06, 0.0));
+        points.push(Point3::new(-0.08, 0.0, 0.0));
+        let set: GraspSet = [grasp(0.08), grasp(0.03)].into_iter().collect();
+        let out = fit_width(&set, &points, &gripper, 0.01, 3);
+        let w: Vec<f64> = out.iter().map(|g| g.width).collect();
+        assert!((w[0] - (2.0 * 0.02 + 0.01)).abs() < 1e-9, "{w:?}");
+        // never widened: the points reach 1.5 cm inside a 3 cm opening
+        assert!((w[1] - 0.03).abs() < 1e-12, "{w:?}");
+        // pose, depth and score are untouched
+        assert_eq!(out.as_slice()[0].translation, Vector3::zeros());
+        assert_eq!(out.as_slice()[0].depth, 0.02);
+        assert_eq!(out.as_slice()[0].score, 1.0);
+    }
+
+    #[test]
+    fn fit_width_keeps_a_grasp_with_too_few_points() {
+        let gripper = GripperModel::robotiq_2f85();
+        let points = [Point3::new(0.0, 0.001, 0.0), Point3::new(0.0, -0.001, 0.0)];
+        let set: GraspSet = std::iter::once(grasp(0.07)).collect();
+        let out = fit_width(&set, &points, &gripper, 0.01, 3);
+        assert_eq!(out.as_slice()[0], set.as_slice()[0]);
+    }
+
+    #[test]
+    fn a_negative_fit_width_margin_is_refused() {
+        let err = TogNetDetector::new(
+            TogNet::pretrained().expect("shipped weights"),
+            TogNetDetectorConfig {
+                fit_width: Some(-0.01),
+                ..TogNetDetectorConfig::default()
+            },
+        )
+        .expect_err("a negative margin");
+        assert!(err.to_string().contains("fit_width"), "{err}");
     }
 }
