@@ -20,12 +20,15 @@
 //!
 //! Detectors: `tognet` (shipped weights; `--tognet-config '{"fit_width": null}'` changes
 //! fields of its `TogNetDetectorConfig`), `target-antipodal`, `scene-antipodal` (+ mask),
-//! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). With
+//! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). `--planner-config
+//! '{"voxel": 0.005}'` changes fields of the planner's `PlannerConfig` (the benchmark's
+//! base: the defaults with a 15 cm lift). With
 //! `RUST_LOG=bench_pick=debug` every episode also logs its executed grasp (score, width,
 //! tilt, the target's points between the jaws) and how the fingers ended. Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
-//! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode"}`
+//! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode",
+//! "tognet_config","planner_config"}`
 //! (`rejections`: every rejection of the episodes that ended without a plan, by kind@stage;
 //! `ms_per_episode`: wall-clock time per stage, the scene's settling and render shared out
 //! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
@@ -96,6 +99,10 @@ struct Args {
     /// change, e.g. `'{"per_region": 30, "fit_width": null}'`.
     #[arg(long, default_value = "{}")]
     tognet_config: String,
+    /// The planner's settings as JSON, the fields of `PlannerConfig` to change from the
+    /// benchmark's (the defaults with a 15 cm lift), e.g. `'{"voxel": 0.005}'`.
+    #[arg(long, default_value = "{}")]
+    planner_config: String,
     /// Sum the JSON lines in these files instead of running (see the module docs).
     #[arg(long, num_args = 1..)]
     merge: Vec<PathBuf>,
@@ -134,6 +141,9 @@ struct Run {
     rejections: BTreeMap<String, usize>,
     /// stage → summed milliseconds (per-episode means × episodes)
     ms: BTreeMap<String, f64>,
+    /// The detector and planner settings of the lines summed (lines older than the
+    /// fields have none).
+    configs: std::collections::BTreeSet<(String, String)>,
 }
 
 fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
@@ -152,7 +162,22 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
                 );
             };
             let cam = field("camera").unwrap_or_else(|| "scene".into());
-            let run = runs.entry((det, guid, cam)).or_default();
+            let run = runs
+                .entry((det.clone(), guid.clone(), cam.clone()))
+                .or_default();
+            let config = (
+                field("tognet_config").unwrap_or_else(|| "{}".into()),
+                field("planner_config").unwrap_or_else(|| "{}".into()),
+            );
+            if run.configs.insert(config) && run.configs.len() > 1 {
+                tracing::warn!(
+                    detector = det,
+                    guidance = guid,
+                    camera = cam,
+                    configs = ?run.configs,
+                    "summing lines run with different --tognet-config / --planner-config"
+                );
+            }
             let n = v["episodes"].as_u64().unwrap_or(0) as usize;
             run.episodes += n;
             run.successes += v["successes"].as_u64().unwrap_or(0) as usize;
@@ -291,8 +316,11 @@ fn table_chart(
 fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
     Ok(match name {
         "tognet" => {
-            let config: TogNetDetectorConfig = serde_json::from_str(tognet_config)
-                .map_err(|e| anyhow::anyhow!("--tognet-config {tognet_config:?}: {e}"))?;
+            let config = with_changes(
+                &TogNetDetectorConfig::default(),
+                tognet_config,
+                "--tognet-config",
+            )?;
             Box::new(TogNetDetector::new(TogNet::pretrained()?, config)?)
         }
         "target-antipodal" => Box::new(AntipodalDetector::new(AntipodalConfig::default())?),
@@ -308,6 +336,24 @@ fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
             "--detector must be tognet, target-antipodal, scene-antipodal or contact-graspnet, not {other:?}"
         ),
     })
+}
+
+/// `base` with the fields that the JSON object `changes` names set to its values.
+fn with_changes<T: serde::Serialize + serde::de::DeserializeOwned>(
+    base: &T,
+    changes: &str,
+    flag: &str,
+) -> Result<T> {
+    let bad = |e: &dyn std::fmt::Display| anyhow::anyhow!("{flag} {changes:?}: {e}");
+    let mut value = serde_json::to_value(base).map_err(|e| bad(&e))?;
+    let changes: serde_json::Value = serde_json::from_str(changes).map_err(|e| bad(&e))?;
+    let (Some(fields), Some(set)) = (value.as_object_mut(), changes.as_object()) else {
+        bail!("{flag} {changes}: expected a JSON object of fields to change");
+    };
+    for (k, v) in set {
+        fields.insert(k.clone(), v.clone());
+    }
+    serde_json::from_value(value).map_err(|e| bad(&e))
 }
 
 /// The run's detector and planner, and the arm's start configuration.
@@ -503,13 +549,18 @@ fn main() -> Result<()> {
         bail!("--guidance must be mask or click, not {:?}", args.guidance);
     }
     let det = detector(&args.detector, &args.tognet_config)?;
-    let planner = QpPlanner::new(
-        RobotModel::ur5e_2f85(),
-        PlannerConfig {
+    let planner_config = with_changes(
+        &PlannerConfig {
             // the success line is 10 cm; a held object settles a little in the fingers
             lift_height: 0.15,
             ..PlannerConfig::default()
         },
+        &args.planner_config,
+        "--planner-config",
+    )?;
+    let planner = QpPlanner::new(
+        RobotModel::ur5e_2f85(),
+        planner_config,
         Box::new(ParryChecker),
     )?;
     let sensor = SensorModel::default();
@@ -661,6 +712,8 @@ fn main() -> Result<()> {
                 "grasps_per_episode": grasps_total as f64 / episodes.max(1) as f64,
                 "rejections": rejections,
                 "ms_per_episode": timing.per_episode_ms(episodes),
+                "tognet_config": args.tognet_config,
+                "planner_config": args.planner_config,
             })
         );
     }

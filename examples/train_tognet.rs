@@ -30,7 +30,9 @@ use tog::core::burn::optim::{AdamWConfig, GradientsParams};
 use tog::core::burn::prelude::Device;
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
 use tog::core::tognet::dataset::{HeadTargets, RegionShard};
-use tog::core::tognet::train::{LOSS_TERMS, LossWeights, losses, make_batch, refine_anchors};
+use tog::core::tognet::train::{
+    LOSS_TERMS, LossWeights, load_checkpoint, losses, make_batch, refine_anchors, save_checkpoint,
+};
 use tog::core::tognet::{
     StemKind, TogNet, TogNetConfig, TogNetDetector, TogNetDetectorConfig, TogNetModel,
 };
@@ -252,12 +254,7 @@ fn main() -> Result<()> {
         .init();
     let (mut step, mut epoch0, mut elapsed0, mut samples) = (0, 0, 0.0, 0);
     if let Some(s) = &state {
-        model = model
-            .try_load_file(ckpt.join("model"))
-            .map_err(|e| anyhow::anyhow!("cannot load {}/model.bpk: {e:?}", ckpt.display()))?;
-        optim = optim
-            .load(ckpt.join("optim"))
-            .map_err(|e| anyhow::anyhow!("cannot load {}/optim: {e:?}", ckpt.display()))?;
+        (model, optim) = load_checkpoint(model, optim, &ckpt)?;
         (step, epoch0, elapsed0, samples) = (s.step, s.epoch, s.elapsed_s, s.samples);
         eprintln!("resumed at epoch {epoch0}, step {step}");
     }
@@ -347,14 +344,7 @@ fn main() -> Result<()> {
         let rate = (count * args.batch) as f64 / epoch_start.elapsed().as_secs_f64().max(1e-9);
         epoch_rates.push(rate);
         // checkpoint, export, validate
-        std::fs::create_dir_all(&ckpt)?;
-        model
-            .clone()
-            .save_file(ckpt.join("model"))
-            .map_err(|e| anyhow::anyhow!("cannot save the checkpoint: {e:?}"))?;
-        optim
-            .save(ckpt.join("optim"))
-            .map_err(|e| anyhow::anyhow!("cannot save the optimiser: {e:?}"))?;
+        save_checkpoint(&model, &optim, &ckpt)?;
         let st = State {
             config: config.clone(),
             step,

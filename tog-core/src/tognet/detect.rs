@@ -3,7 +3,8 @@
 //! pass over their patches, decoding of the best (θ bin, anchor) cells of every region,
 //! each opening narrowed to the target's observed points between the jaws
 //! ([`fit_width`], not in the paper), then the gripper collision filter against the scene
-//! around the target, NMS, and the top N.
+//! around the target (optionally keeping each grasp's deepest free variant,
+//! [`TogNetDetectorConfig::push_deeper`], not in the paper), NMS, and the top N.
 
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
@@ -17,7 +18,7 @@ use crate::collision::{CollisionFilter, CollisionParams};
 use crate::detector::GraspDetector;
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
-use crate::grasp::GraspSet;
+use crate::grasp::{Grasp, GraspSet};
 use crate::gripper::GripperModel;
 use crate::nms::NmsParams;
 use crate::patch::crop_patches;
@@ -50,7 +51,18 @@ pub struct TogNetDetectorConfig {
     /// the collision filter; `None` keeps the predicted widths. Not in the paper; see
     /// [`fit_width`].
     pub fit_width: Option<f64>,
+    /// With the collision filter (ignored without it): each decoded grasp is also tried
+    /// moved up to this much farther along its approach, in [`PUSH_STEP`] steps, and the
+    /// deepest collision-free of its variants is kept, metres (0 keeps the decoded depth;
+    /// at most 5 cm). The network decodes one depth ([`GRASP_DEPTH`]) where graspnet's
+    /// labels have four, and its training targets keep the first of equally scored
+    /// labels in graspnet's order, where the depth runs fastest: a grasp's shallowest.
+    /// Not in the paper.
+    pub push_deeper: f64,
 }
+
+/// Step of [`TogNetDetectorConfig::push_deeper`], metres.
+pub const PUSH_STEP: f64 = 0.005;
 
 impl Default for TogNetDetectorConfig {
     fn default() -> Self {
@@ -63,6 +75,7 @@ impl Default for TogNetDetectorConfig {
             context: 0.15,
             max_grasps: 50,
             fit_width: Some(0.01),
+            push_deeper: 0.0,
         }
     }
 }
@@ -145,22 +158,42 @@ pub fn fit_width(
 ) -> GraspSet {
     grasps
         .iter()
-        .map(|g| {
-            let closing = gripper.boxes(g.width, g.depth).closing;
-            let rt = g.rotation.transpose();
-            let t = g.point();
-            let (n, reach) = points
-                .iter()
-                .map(|p| Point3::from(rt * (p - t)))
-                .filter(|q| closing.contains(q))
-                .fold((0usize, 0.0f64), |(n, r), q| (n + 1, r.max(q.y.abs())));
-            let mut out = *g;
-            if n >= min_points.max(1) {
-                out.width = (2.0 * reach + margin).min(g.width);
-            }
-            out
-        })
+        .map(|g| fit_width_of(g, points, gripper, margin, min_points))
         .collect()
+}
+
+/// [`fit_width`] of one grasp.
+fn fit_width_of(
+    g: &Grasp,
+    points: &[Point3<f64>],
+    gripper: &GripperModel,
+    margin: f64,
+    min_points: usize,
+) -> Grasp {
+    let closing = gripper.boxes(g.width, g.depth).closing;
+    let rt = g.rotation.transpose();
+    let t = g.point();
+    let (n, reach) = points
+        .iter()
+        .map(|p| Point3::from(rt * (p - t)))
+        .filter(|q| closing.contains(q))
+        .fold((0usize, 0.0f64), |(n, r), q| (n + 1, r.max(q.y.abs())));
+    let mut out = *g;
+    if n >= min_points.max(1) {
+        out.width = (2.0 * reach + margin).min(g.width);
+    }
+    out
+}
+
+/// `g` moved `push`, then less in [`PUSH_STEP`] steps, down to `g` itself, along its
+/// approach: the variants [`TogNetDetectorConfig::push_deeper`] tries, deepest first.
+fn push_variants(g: Grasp, push: f64) -> impl Iterator<Item = Grasp> {
+    let steps = (push / PUSH_STEP + 1e-9).floor() as usize;
+    (0..=steps).rev().map(move |k| {
+        let mut v = g;
+        v.translation += (k as f64 * PUSH_STEP) * g.approach();
+        v
+    })
 }
 
 /// TOGNet as a grasp detector.
@@ -191,6 +224,15 @@ impl TogNetDetector {
                 ),
             ));
         }
+        if !(config.push_deeper.is_finite() && (0.0..=0.05).contains(&config.push_deeper)) {
+            return Err(Error::invalid_argument(
+                "tognet detector config",
+                format!(
+                    "push_deeper must be in [0, 0.05] m, got {}",
+                    config.push_deeper
+                ),
+            ));
+        }
         if !(config.context.is_finite() && config.context >= 0.0) {
             return Err(Error::invalid_argument(
                 "tognet detector config",
@@ -218,11 +260,19 @@ impl TogNetDetector {
     /// The K region centres for `target`: its seeds first, then farthest-point samples of
     /// its points (starting nearest to the first seed, or the centroid).
     pub fn region_centres(&self, frame: &RgbdFrame, target: &Target) -> Result<Vec<Point3<f64>>> {
+        if target.seeds.len() >= self.config.num_regions {
+            return Ok(self.region_centres_from(target, &[]));
+        }
+        let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
+        Ok(self.region_centres_from(target, cloud.points()))
+    }
+
+    /// [`Self::region_centres`] over the target's already-lifted `points`.
+    fn region_centres_from(&self, target: &Target, points: &[Point3<f64>]) -> Vec<Point3<f64>> {
         let k = self.config.num_regions;
         let mut centres: Vec<Point3<f64>> = target.seeds.iter().take(k).copied().collect();
         if centres.len() < k {
-            let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
-            let extra = sample_region_centres(cloud.points(), k, centres.first());
+            let extra = sample_region_centres(points, k, centres.first());
             for p in extra {
                 if centres.len() == k {
                     break;
@@ -232,7 +282,7 @@ impl TogNetDetector {
                 }
             }
         }
-        Ok(centres)
+        centres
     }
 
     fn collision_filter(
@@ -293,7 +343,9 @@ impl GraspDetector for TogNetDetector {
     #[tracing::instrument(name = "tognet_detect", skip_all, fields(mask_pixels = target.mask.count()))]
     fn detect(&self, frame: &RgbdFrame, target: &Target) -> Result<GraspSet> {
         target.validate_for(frame)?;
-        let centres = self.region_centres(frame, target)?;
+        // the target's observed points, for the centres and for fit_width
+        let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
+        let centres = self.region_centres_from(target, cloud.points());
         if centres.is_empty() {
             return Ok(GraspSet::new());
         }
@@ -311,25 +363,31 @@ impl GraspDetector for TogNetDetector {
             max_width,
         )?;
         grasps.retain(|g| g.score >= self.config.min_score);
-        if let Some(margin) = self.config.fit_width {
-            let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
-            let gripper = self
-                .config
-                .collision
-                .map_or_else(GripperModel::robotiq_2f85, |c| c.gripper);
-            grasps = fit_width(&grasps, cloud.points(), &gripper, margin, 3);
-        }
+        let gripper = self
+            .config
+            .collision
+            .map_or_else(GripperModel::robotiq_2f85, |c| c.gripper);
+        let fit = |g: &Grasp| match self.config.fit_width {
+            Some(margin) => fit_width_of(g, cloud.points(), &gripper, margin, 3),
+            None => *g,
+        };
         // collisions before NMS: a cluster whose best member collides keeps its best
         // free one (as the antipodal baselines do)
         if let Some(params) = self.config.collision {
             let filter = self.collision_filter(frame, &centres, params)?;
+            let variants = |g: &Grasp| push_variants(*g, self.config.push_deeper).map(|v| fit(&v));
             if tracing::enabled!(tracing::Level::DEBUG) {
-                let reports: Vec<_> = grasps.iter().map(|g| filter.check(g)).collect();
+                let reports: Vec<_> = grasps
+                    .iter()
+                    .flat_map(variants)
+                    .map(|v| filter.check(&v))
+                    .collect();
                 let count = |f: fn(&crate::CollisionReport) -> bool| {
                     reports.iter().filter(|r| f(r)).count()
                 };
                 tracing::debug!(
-                    candidates = reports.len(),
+                    candidates = grasps.len(),
+                    variants = reports.len(),
                     free = count(|r| r.is_free()),
                     collides = count(|r| r.collides),
                     empty = count(|r| r.empty),
@@ -338,7 +396,13 @@ impl GraspDetector for TogNetDetector {
                     "collision filter"
                 );
             }
-            grasps = filter.filter(&grasps);
+            // the deepest free variant of each
+            grasps = grasps
+                .iter()
+                .filter_map(|g| variants(g).find(|v| filter.check(v).is_free()))
+                .collect();
+        } else {
+            grasps = grasps.iter().map(fit).collect();
         }
         let mut grasps = grasps.nms(&self.config.nms);
         grasps.sort_by_score();
@@ -349,7 +413,6 @@ impl GraspDetector for TogNetDetector {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::grasp::Grasp;
     use nalgebra::{Isometry3, Vector3};
 
     fn grasp(width: f64) -> Grasp {
@@ -389,6 +452,34 @@ mod tests {
         let set: GraspSet = std::iter::once(grasp(0.07)).collect();
         let out = fit_width(&set, &points, &gripper, 0.01, 3);
         assert_eq!(out.as_slice()[0], set.as_slice()[0]);
+    }
+
+    #[test]
+    fn push_variants_run_deepest_first_in_steps() {
+        let g = grasp(0.05);
+        let xs: Vec<f64> = push_variants(g, 0.012).map(|v| v.translation.x).collect();
+        // approach +x: 10, 5 and 0 mm farther (12 mm is not a whole step)
+        assert_eq!(xs.len(), 3, "{xs:?}");
+        for (x, want) in xs.iter().zip([0.01, 0.005, 0.0]) {
+            assert!((x - want).abs() < 1e-12, "{xs:?}");
+        }
+        let only: Vec<Grasp> = push_variants(g, 0.0).collect();
+        assert_eq!(only, vec![g]);
+    }
+
+    #[test]
+    fn push_deeper_out_of_range_is_refused() {
+        for bad in [-0.005, 0.06, f64::NAN] {
+            let err = TogNetDetector::new(
+                TogNet::pretrained().expect("shipped weights"),
+                TogNetDetectorConfig {
+                    push_deeper: bad,
+                    ..TogNetDetectorConfig::default()
+                },
+            )
+            .expect_err("out of range");
+            assert!(err.to_string().contains("push_deeper"), "{err}");
+        }
     }
 
     #[test]

@@ -10,12 +10,17 @@
 //!   (bin, anchor) cells, normalised by the number of labelled cells;
 //! - `L_offset`, `L_width`: smooth-L1 of `Δt / 2 cm` and `ln(w / 6 cm)` on labelled cells.
 
+use std::path::Path;
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
 use burn::prelude::{Device, Tensor, TensorData};
 use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
 
 use super::dataset::{HeadTargets, NUM_ANCHORS, RegionLabel, RegionShard};
-use super::net::TogNetOutput;
+use super::net::{TogNetModel, TogNetOutput};
 use super::representation::{OrientationAnchors, THETA_BINS};
+use crate::error::{Error, Result};
 use crate::patch::PATCH_CHANNELS;
 
 /// Weights of the loss terms (all 1 in the paper).
@@ -59,6 +64,50 @@ pub fn refine_anchors<'a>(
     let mut anchors = OrientationAnchors::default();
     anchors.refine(&samples, steps);
     anchors
+}
+
+/// Saves a training state into `dir` (created if missing): the model's record as
+/// `model.bpk` and the optimiser's (AdamW's moments, keyed by parameter id) as `optim`,
+/// burn's own formats; the counterpart of [`load_checkpoint`].
+///
+/// Batch norm's running statistics are synced first (`valid()`): training updates them
+/// per thread, and a record taken without the sync holds their values of the last sync,
+/// so a resumed run would restart them from a stale state.
+pub fn save_checkpoint(model: &TogNetModel, optim: &ModuleOptimizer, dir: &Path) -> Result<()> {
+    let _ = model.valid();
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let bad = |what: &str, e: &dyn std::fmt::Debug| Error::Checkpoint {
+        origin: dir.display().to_string(),
+        reason: format!("cannot save the {what}: {e:?}"),
+    };
+    model
+        .clone()
+        .save_file(dir.join("model"))
+        .map_err(|e| bad("model", &e))?;
+    optim
+        .save(dir.join("optim"))
+        .map_err(|e| bad("optimiser", &e))
+}
+
+/// Loads a training state that [`save_checkpoint`] wrote into `model` (a freshly built
+/// one of the same config: the parameter ids are restored from the record, so the
+/// optimiser's state applies to them) and `optim` (a freshly built one of the same kind).
+pub fn load_checkpoint(
+    model: TogNetModel,
+    optim: ModuleOptimizer,
+    dir: &Path,
+) -> Result<(TogNetModel, ModuleOptimizer)> {
+    let bad = |what: &str, e: &dyn std::fmt::Debug| Error::Checkpoint {
+        origin: dir.display().to_string(),
+        reason: format!("cannot load the {what}: {e:?}"),
+    };
+    let model = model
+        .try_load_file(dir.join("model"))
+        .map_err(|e| bad("model", &e))?;
+    let optim = optim
+        .load(dir.join("optim"))
+        .map_err(|e| bad("optimiser", &e))?;
+    Ok((model, optim))
 }
 
 /// A training batch on a device.
@@ -183,9 +232,8 @@ mod tests {
     use super::*;
     use crate::patch::PatchParams;
     use crate::tognet::dataset::RegionParams;
-    use crate::tognet::net::{StemKind, TogNetConfig, TogNetModel};
+    use crate::tognet::net::{StemKind, TogNetConfig};
     use crate::tognet::representation::LocalGrasp;
-    use burn::module::Module;
     use burn::optim::{AdamWConfig, GradientsParams};
     use nalgebra::{Point3, Vector3};
 
@@ -204,14 +252,9 @@ mod tests {
         }
     }
 
-    /// Two kinds of region: a bright one whose labels sit in θ bin 1 and a dark one in
-    /// bin 4. A few optimiser steps must lower the loss and separate them.
-    #[test]
-    fn a_few_steps_fit_a_toy_problem() {
-        let config = tiny_config();
-        let device = Device::flex().autodiff();
-        device.seed(7);
-        let mut model = TogNetModel::new(&config, &device).expect("model");
+    /// Eight regions of two kinds: bright ones whose labels sit in θ bin 1 and dark ones
+    /// in bin 4; and their head targets.
+    fn toy_shard(config: &TogNetConfig) -> (RegionShard, Vec<HeadTargets>) {
         let mut shard = RegionShard::new(RegionParams {
             patch: config.patch,
             ..RegionParams::default()
@@ -243,6 +286,17 @@ mod tests {
             .iter()
             .map(|l| HeadTargets::encode(l, &anchors, crate::tognet::representation::MAX_OFFSET))
             .collect();
+        (shard, targets)
+    }
+
+    /// A few optimiser steps must lower the loss and separate the two kinds of region.
+    #[test]
+    fn a_few_steps_fit_a_toy_problem() {
+        let config = tiny_config();
+        let device = Device::flex().autodiff();
+        device.seed(7);
+        let mut model = TogNetModel::new(&config, &device).expect("model");
+        let (shard, targets) = toy_shard(&config);
         let idx: Vec<usize> = (0..8).collect();
         let mut optim = AdamWConfig::new().init();
         let w = LossWeights::default();
@@ -271,6 +325,84 @@ mod tests {
             probs[6 + b4] > probs[6 + b1],
             "dark region: {:?}",
             &probs[6..12]
+        );
+    }
+
+    /// What `train_tognet --resume` relies on: a [`save_checkpoint`] after some steps,
+    /// loaded with [`load_checkpoint`] into a fresh model and optimiser, continues exactly
+    /// as the uninterrupted run; without the optimiser's state (its moments) it does not.
+    /// (Without the running statistics' sync the resumed outputs differed by 0.028.)
+    #[test]
+    fn training_resumed_from_a_checkpoint_continues_as_if_uninterrupted() {
+        let config = tiny_config();
+        let (shard, targets) = toy_shard(&config);
+        let idx: Vec<usize> = (0..8).collect();
+        let w = LossWeights::default();
+        let device = Device::flex().autodiff();
+        let fresh = |seed: u64| {
+            device.seed(seed);
+            TogNetModel::new(&config, &device).expect("model")
+        };
+        type Optim = burn::optim::ModuleOptimizer;
+        let steps = |mut model: TogNetModel, optim: &mut Optim, n: usize| {
+            for _ in 0..n {
+                let batch = make_batch(&shard, &targets, &idx, &device);
+                let l = losses(&model.forward(batch.patches.clone()), &batch, &w);
+                let grads = GradientsParams::from_grads(l.total.backward(), &model);
+                model = optim.step(3e-3, model, grads);
+            }
+            model
+        };
+        let outputs = |model: &TogNetModel| -> Vec<f32> {
+            let batch = make_batch(&shard, &targets, &idx, &Device::flex());
+            let out = model.valid().forward(batch.patches);
+            let mut v: Vec<f32> = out.theta_logits.try_into_vec_as().expect("read");
+            v.extend(out.anchor_logits.try_into_vec_as::<f32>().expect("read"));
+            v
+        };
+        let new_optim = || AdamWConfig::new().with_weight_decay(1e-4).init();
+        // both runs start from one saved initialisation: the device's seed is shared by
+        // the tests running beside this one, so two seeded inits may differ
+        let init_dir = tempfile::tempdir().expect("temp dir");
+        save_checkpoint(&fresh(7), &new_optim(), init_dir.path()).expect("save the init");
+        let start = || {
+            load_checkpoint(fresh(0), new_optim(), init_dir.path())
+                .expect("load the init")
+                .0
+        };
+
+        let mut optim: Optim = new_optim();
+        let straight = outputs(&steps(start(), &mut optim, 6));
+
+        let dir = tempfile::tempdir().expect("temp dir");
+        let mut optim: Optim = new_optim();
+        let half = steps(start(), &mut optim, 3);
+        save_checkpoint(&half, &optim, dir.path()).expect("save");
+        // (clones share batch norm's running statistics: train a fresh load each time)
+        let load = |optim: ModuleOptimizer| {
+            load_checkpoint(fresh(99), optim, dir.path()).expect("load the checkpoint")
+        };
+        let (model, mut resumed_optim) = load(new_optim());
+        let resumed = outputs(&steps(model, &mut resumed_optim, 3));
+        let max_diff = |a: &[f32], b: &[f32]| {
+            a.iter()
+                .zip(b)
+                .map(|(x, y)| (x - y).abs())
+                .fold(0.0f32, f32::max)
+        };
+        assert_eq!(straight.len(), resumed.len());
+        assert!(
+            max_diff(&straight, &resumed) < 1e-5,
+            "resumed run differs by {}",
+            max_diff(&straight, &resumed)
+        );
+        // the optimiser's state matters: a fresh AdamW after the loaded model diverges
+        let (model, _) = load(new_optim());
+        let mut fresh_optim: Optim = new_optim();
+        let restarted = outputs(&steps(model, &mut fresh_optim, 3));
+        assert!(
+            max_diff(&straight, &restarted) > 1e-4,
+            "a fresh optimiser gave the same outputs, so the test cannot tell resumption apart"
         );
     }
 }
