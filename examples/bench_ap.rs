@@ -29,7 +29,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use tog::core::io::graspnet::{GraspNetDataset, SceneSplit, choose_targets};
 use tog::core::io::{OverlayStyle, draw_grasps_colored, write_png};
-use tog::core::tognet::{TogNet, TogNetDetector, TogNetDetectorConfig};
+use tog::core::tognet::{TogNet, TogNetDetector, TogNetDetectorConfig, device_from_name};
 use tog::core::{AntipodalConfig, AntipodalDetector, GraspDetector, GraspSet, Target};
 use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
 use tog::sim::{
@@ -60,6 +60,10 @@ struct Args {
     /// TOGNet weights (safetensors); without it, the weights shipped with tog-core.
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Where TOGNet runs: flex (burn's CPU backend) or, built with `--features cuda`,
+    /// cuda / cuda:N.
+    #[arg(long, default_value = "flex")]
+    device: String,
     /// seen, similar, novel or all.
     #[arg(long, default_value = "all")]
     split: String,
@@ -187,6 +191,7 @@ fn main() -> Result<()> {
                 Some(p) => TogNet::load(p)?,
                 None => TogNet::pretrained()?,
             };
+            let net = net.to_device(device_from_name(&args.device)?);
             Some(TogNetDetector::new(net, TogNetDetectorConfig::default())?)
         } else {
             None

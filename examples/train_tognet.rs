@@ -27,7 +27,6 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tog::core::burn::module::Module;
 use tog::core::burn::optim::{AdamWConfig, GradientsParams};
-use tog::core::burn::prelude::Device;
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
 use tog::core::tognet::dataset::{HeadTargets, RegionShard};
 use tog::core::tognet::train::{
@@ -35,6 +34,7 @@ use tog::core::tognet::train::{
 };
 use tog::core::tognet::{
     StemKind, TogNet, TogNetConfig, TogNetDetector, TogNetDetectorConfig, TogNetModel,
+    device_from_name,
 };
 use tog::core::{GraspDetector, Target};
 use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
@@ -101,6 +101,10 @@ struct Args {
     /// Continue from `<out>.ckpt/`.
     #[arg(long)]
     resume: bool,
+    /// Where to train: flex (burn's CPU backend) or, built with `--features cuda`, cuda /
+    /// cuda:N (NVRTC compiles the kernels at run time; no nvcc is needed to build).
+    #[arg(long, default_value = "flex")]
+    device: String,
     /// Print a JSON summary as the last line.
     #[arg(long)]
     json: bool,
@@ -245,7 +249,7 @@ fn main() -> Result<()> {
         config.macs_per_patch() as f64 / 1e9
     );
 
-    let device = Device::flex().autodiff();
+    let device = device_from_name(&args.device)?.autodiff();
     device.seed(args.seed);
     let mut model = TogNetModel::new(&config, &device)?;
     let mut optim = AdamWConfig::new()

@@ -20,6 +20,12 @@ the same. It needs numpy only (no torch), so it runs in the simulation venv.
         `safetensors.torch.save_file(model.state_dict(), OUT, metadata={"tognet_config": CONFIG})`
         would write it, batch norm statistics and affine parameters drawn away from
         their identity values so that a layout mistake shows.
+    --torch (with either command): the same with a real `torch.nn.Module` built from
+        nn.Conv2d / nn.BatchNorm2d / nn.Linear / nn.Sequential: `forward` loads the file
+        with `load_state_dict` (only `num_batches_tracked` may be missing, nothing may be
+        unexpected) and runs it in float64, eval mode; `init` saves the module's own
+        `state_dict()`. torch is not in the simulation venv (PyPI's Linux wheel pulls
+        ~3 GB of CUDA libraries); `scripts/setup-cgn.sh`'s venv has torch 2.1.1.
 
 The module tree (the names are PyTorch's attribute paths):
 
@@ -240,17 +246,150 @@ def init(config, seed):
     return tensors
 
 
+def torch_module(config):
+    """The same network as a real `torch.nn.Module` (for `--torch`; needs torch)."""
+    import torch
+    from torch import nn
+
+    k, stride, pad, strides = GEOMETRY[config["stem"]]
+    w, m = config["width"], config["modality_width"]
+    hidden, embed = config["hidden"], config["theta_embed"]
+
+    class ConvBn(nn.Module):
+        def __init__(self, i, o, kk, st, p):
+            super().__init__()
+            self.conv = nn.Conv2d(i, o, kk, st, p, bias=False)
+            self.bn = nn.BatchNorm2d(o)
+
+        def forward(self, x):
+            return self.bn(self.conv(x))
+
+    class BasicBlock(nn.Module):
+        def __init__(self, i, o, st):
+            super().__init__()
+            self.conv1 = nn.Conv2d(i, o, 3, st, 1, bias=False)
+            self.bn1 = nn.BatchNorm2d(o)
+            self.conv2 = nn.Conv2d(o, o, 3, 1, 1, bias=False)
+            self.bn2 = nn.BatchNorm2d(o)
+            self.downsample = None
+            if st != 1 or i != o:
+                self.downsample = nn.Sequential(nn.Conv2d(i, o, 1, st, bias=False), nn.BatchNorm2d(o))
+
+        def forward(self, x):
+            y = torch.relu(self.bn1(self.conv1(x)))
+            y = self.bn2(self.conv2(y))
+            return torch.relu(y + (x if self.downsample is None else self.downsample(x)))
+
+    class Stem(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.rgb = ConvBn(3, m, 1, 1, 0) if config["use_rgb"] else None
+            self.depth = ConvBn(1, m, 1, 1, 0)
+            self.xy = ConvBn(2, m, 1, 1, 0) if config["use_xy"] else None
+            branches = 1 + bool(config["use_rgb"]) + bool(config["use_xy"])
+            self.fuse = ConvBn(branches * m, w, k, stride, pad)
+
+        def forward(self, x):
+            parts = [] if self.rgb is None else [self.rgb(x[:, 0:3])]
+            parts.append(self.depth(x[:, 5:6]))
+            if self.xy is not None:
+                parts.append(self.xy(x[:, 3:5]))
+            return torch.relu(self.fuse(torch.relu(torch.cat(parts, 1))))
+
+    class Mlp(nn.Module):
+        def __init__(self, i, h, o):
+            super().__init__()
+            self.fc1 = nn.Linear(i, h)
+            self.fc2 = nn.Linear(h, o)
+
+        def forward(self, x):
+            return self.fc2(torch.relu(self.fc1(x)))
+
+    class TogNet(nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.stem = Stem()
+            c = w
+            for i, st in enumerate(strides):
+                o = w << i
+                setattr(self, f"layer{i + 1}", nn.Sequential(BasicBlock(c, o, st), BasicBlock(o, o, 1)))
+                c = o
+            self.coarse = nn.Linear(c, hidden)
+            self.angle = nn.Linear(hidden, 2 * THETA_BINS)
+            self.theta_embed = nn.Linear(THETA_BINS, embed)
+            self.orientation = Mlp(hidden + embed, hidden, NUM_ANCHORS)
+            self.position = Mlp(hidden + embed, hidden, 4 * NUM_ANCHORS)
+
+        def forward(self, x):
+            f = self.stem(x)
+            for i in range(4):
+                f = getattr(self, f"layer{i + 1}")(f)
+            h = torch.relu(self.coarse(f.mean(dim=(2, 3))))
+            angle = self.angle(h)
+            e = torch.relu(self.theta_embed(torch.eye(THETA_BINS, dtype=h.dtype)))
+            b = h.shape[0]
+            fine = torch.cat([h[:, None, :].expand(b, THETA_BINS, -1), e[None].expand(b, -1, -1)], 2)
+            logits = self.orientation(fine)
+            theta_logits = angle[:, :THETA_BINS]
+            return {
+                "theta_logits": theta_logits,
+                "theta_residual": angle[:, THETA_BINS:],
+                "anchor_logits": logits,
+                "anchor_reg": self.position(fine).reshape(b, THETA_BINS, NUM_ANCHORS, 4),
+                "theta_prob": torch.softmax(theta_logits, 1),
+                "anchor_prob": torch.sigmoid(logits),
+            }
+
+    return TogNet()
+
+
+def torch_forward(tensors, config, x):
+    import torch
+
+    model = torch_module(config).double().eval()
+    state = {k: torch.from_numpy(np.array(v)) for k, v in tensors.items()}
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    # tog-core does not write BatchNorm's counters; everything else must match exactly
+    missing = [k for k in missing if not k.endswith("num_batches_tracked")]
+    assert not missing and not unexpected, f"missing {missing}, unexpected {unexpected}"
+    with torch.no_grad():
+        out = model(torch.from_numpy(x.astype(np.float64)))
+    return {k: v.numpy() for k, v in out.items()}
+
+
+def torch_init(config, seed):
+    import torch
+
+    torch.manual_seed(seed)
+    model = torch_module(config)
+    rng = np.random.default_rng(seed)
+    with torch.no_grad():
+        for name, mod in model.named_modules():
+            if isinstance(mod, torch.nn.BatchNorm2d):
+                n = mod.num_features
+                mod.running_mean.copy_(torch.from_numpy(rng.normal(0.0, 0.2, n)))
+                mod.running_var.copy_(torch.from_numpy(rng.uniform(0.5, 2.0, n)))
+                mod.weight.copy_(torch.from_numpy(rng.uniform(0.5, 1.5, n)))
+                mod.bias.copy_(torch.from_numpy(rng.normal(0.0, 0.2, n)))
+                mod.num_batches_tracked.fill_(int(rng.integers(1, 10_000)))
+            elif name + ".weight" in OUTPUT_LAYERS:
+                mod.weight.mul_(0.2)
+    return {k: v.numpy() for k, v in model.state_dict().items()}
+
+
 def main(argv):
+    use_torch = "--torch" in argv
+    argv = [a for a in argv if a != "--torch"]
     if len(argv) == 4 and argv[0] == "forward":
         tensors, meta = read_safetensors(argv[1])
         config = json.loads(meta["tognet_config"])
         x = np.load(argv[2])["x"]
-        np.savez(argv[3], **forward(tensors, config, x))
+        np.savez(argv[3], **(torch_forward if use_torch else forward)(tensors, config, x))
         return 0
     if len(argv) == 4 and argv[0] == "init":
         with open(argv[1]) as f:
             config_json = f.read()
-        tensors = init(json.loads(config_json), int(argv[2]))
+        tensors = (torch_init if use_torch else init)(json.loads(config_json), int(argv[2]))
         write_safetensors(argv[3], tensors, {"tognet_config": config_json})
         return 0
     print(__doc__, file=sys.stderr)

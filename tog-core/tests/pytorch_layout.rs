@@ -14,6 +14,11 @@
 //! The numpy side runs in the simulation venv (`scripts/setup-python.sh`; numpy comes with
 //! dartpy) or the Python named by `TOG_PYTHON`. Without one the test says so and passes,
 //! unless `TOG_REQUIRE_DART=1` (CI), which guarantees the venv.
+//!
+//! With `TOG_TORCH_PYTHON` naming a Python that has torch (e.g. `.venv-cgn/bin/python`
+//! from `scripts/setup-cgn.sh`), every check runs a second time against a real
+//! `torch.nn.Module` (`tognet_reference.py --torch`): `load_state_dict` on tog-core's files,
+//! `state_dict()` written for tog-core to load. CI does not install torch (~3 GB).
 #![cfg(feature = "tognet")]
 
 use std::path::{Path, PathBuf};
@@ -25,13 +30,37 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tog_core::io::npz::{NpyArray, read_npz, write_npz};
 use tog_core::patch::{PATCH_CHANNELS, PatchBatch};
-use tog_core::tognet::{StemKind, TogNet};
+use tog_core::tognet::{StemKind, TogNet, TogNetConfig};
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
         .expect("workspace root")
         .to_path_buf()
+}
+
+/// How the reference runs: an interpreter, and whether as a torch module.
+struct Reference {
+    python: PathBuf,
+    torch: bool,
+}
+
+/// The numpy reference, and the torch one where `TOG_TORCH_PYTHON` is set.
+fn references() -> Vec<Reference> {
+    let mut out = Vec::new();
+    if let Some(python) = python() {
+        out.push(Reference {
+            python,
+            torch: false,
+        });
+    }
+    if let Some(python) = std::env::var_os("TOG_TORCH_PYTHON") {
+        out.push(Reference {
+            python: python.into(),
+            torch: true,
+        });
+    }
+    out
 }
 
 /// A Python with numpy: `TOG_PYTHON`, else the workspace's `.venv`.
@@ -59,13 +88,14 @@ fn python() -> Option<PathBuf> {
     None
 }
 
-fn run(python: &Path, args: &[&str]) {
+fn run(reference: &Reference, args: &[&str]) {
     let script = repo().join("python/tognet_reference.py");
-    let out = Command::new(python)
-        .arg(&script)
-        .args(args)
-        .output()
-        .expect("start python");
+    let mut cmd = Command::new(&reference.python);
+    cmd.arg(&script).args(args);
+    if reference.torch {
+        cmd.arg("--torch");
+    }
+    let out = cmd.output().expect("start python");
     assert!(
         out.status.success(),
         "tognet_reference.py {args:?} failed:\n{}",
@@ -119,17 +149,18 @@ fn worst(name: &str, got: &[f64], want: &[f64]) -> f64 {
 
 /// Runs the numpy forward pass of `weights` on random patches and compares it with the
 /// burn graph's raw outputs and with `TogNet::infer` (the folded CPU path).
-fn compare(python: &Path, dir: &Path, net: &TogNet, weights: &Path, label: &str) {
+fn compare(reference: &Reference, dir: &Path, net: &TogNet, weights: &Path, label: &str) {
+    let label = &format!("{label}{}", if reference.torch { " [torch]" } else { "" });
     const TOL: f64 = 1e-4;
     let batch = patches(net, 3, 7);
     let s = batch.params.size;
-    let input = dir.join(format!("{label}_x.npz"));
+    let input = dir.join("x.npz");
     let x =
         NpyArray::f32(vec![batch.len(), PATCH_CHANNELS, s, s], batch.data.clone()).expect("array");
     write_npz(&input, &[("x", &x)], false).expect("write input");
-    let output = dir.join(format!("{label}_ref.npz"));
+    let output = dir.join("reference.npz");
     run(
-        python,
+        reference,
         &[
             "forward",
             weights.to_str().expect("utf-8 path"),
@@ -166,32 +197,39 @@ fn compare(python: &Path, dir: &Path, net: &TogNet, weights: &Path, label: &str)
             eprintln!("{label} ({path}): {name} max relative difference {err:.1e}");
             assert!(
                 err < TOL,
-                "{label} ({path}): {name} differs from numpy by {err:.2e} (relative)"
+                "{label} ({path}): {name} differs from the reference by {err:.2e} (relative)"
             );
             // the comparison must see real signal, not saturated or all-zero outputs
             let spread = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            assert!(spread > 1e-3, "{label}: numpy's {name} is all ~0");
+            assert!(spread > 1e-3, "{label}: the reference's {name} is all ~0");
         }
     }
 }
 
 #[test]
 fn shipped_weights_match_an_independent_pytorch_semantics_forward_pass() {
-    let Some(python) = python() else { return };
-    let dir = tempfile::tempdir().expect("tempdir");
     let net = TogNet::pretrained().expect("shipped weights");
     let weights = repo().join("tog-core/weights/tognet.safetensors");
-    compare(&python, dir.path(), &net, &weights, "shipped");
+    for reference in references() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        compare(&reference, dir.path(), &net, &weights, "shipped");
+    }
 }
 
 #[test]
 fn checkpoints_written_in_pytorch_layout_load_and_compute_the_same_function() {
-    let Some(python) = python() else { return };
-    let dir = tempfile::tempdir().expect("tempdir");
     let shipped = TogNet::pretrained()
         .expect("shipped weights")
         .config()
         .clone();
+    for reference in references() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        pytorch_written(&reference, dir.path(), &shipped);
+    }
+}
+
+/// Checkpoints `reference` initialises and writes, loaded by tog-core and compared.
+fn pytorch_written(reference: &Reference, dir: &Path, shipped: &TogNetConfig) {
     let variants = [
         ("rngnet_no_rgb", StemKind::Rngnet, false, true),
         ("fast_no_xy", StemKind::Fast, true, false),
@@ -205,12 +243,12 @@ fn checkpoints_written_in_pytorch_layout_load_and_compute_the_same_function() {
         config.modality_width = 4;
         config.hidden = 48;
         config.theta_embed = 8;
-        let config_path = dir.path().join(format!("{label}.json"));
+        let config_path = dir.join(format!("{label}.json"));
         std::fs::write(&config_path, serde_json::to_string(&config).expect("json"))
             .expect("write config");
-        let weights = dir.path().join(format!("{label}.safetensors"));
+        let weights = dir.join(format!("{label}.safetensors"));
         run(
-            &python,
+            reference,
             &[
                 "init",
                 config_path.to_str().expect("utf-8 path"),
@@ -220,6 +258,6 @@ fn checkpoints_written_in_pytorch_layout_load_and_compute_the_same_function() {
         );
         let net = TogNet::load(&weights).expect("a PyTorch-layout checkpoint loads");
         assert_eq!(net.config(), &config, "{label}: the config comes back");
-        compare(&python, dir.path(), &net, &weights, label);
+        compare(reference, dir, &net, &weights, label);
     }
 }

@@ -35,4 +35,4 @@ pub use detect::{PUSH_STEP, TogNetDetector, TogNetDetectorConfig, decode_regions
 #[cfg(feature = "tognet")]
 pub use net::{StemKind, TogNetConfig, TogNetModel, TogNetOutput};
 #[cfg(feature = "tognet")]
-pub use weights::{RegionPredictions, TogNet};
+pub use weights::{RegionPredictions, TogNet, device_from_name};

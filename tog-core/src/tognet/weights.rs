@@ -447,8 +447,65 @@ impl TogNet {
     }
 }
 
+/// The burn device a name stands for, for command lines (`train_tognet --device`,
+/// `bench_ap --device`): `flex`, burn's pure-Rust CPU backend (the default everywhere);
+/// with tog-core's `cuda` feature, `cuda` (GPU 0) or `cuda:N`. A training device is
+/// `device_from_name(name)?.autodiff()`.
+pub fn device_from_name(name: &str) -> Result<Device> {
+    match name {
+        "flex" => Ok(Device::flex()),
+        _ if name == "cuda" || name.starts_with("cuda:") => {
+            let index = match name.strip_prefix("cuda:") {
+                None => 0,
+                Some(i) => i.parse::<usize>().map_err(|_| {
+                    Error::invalid_argument(
+                        "device",
+                        format!(
+                            "`{name}`: the GPU index after `cuda:` must be a number, e.g. cuda:0"
+                        ),
+                    )
+                })?,
+            };
+            cuda_device(name, index)
+        }
+        _ => Err(Error::invalid_argument(
+            "device",
+            format!("unknown device `{name}`; use flex, cuda or cuda:N"),
+        )),
+    }
+}
+
+#[cfg(feature = "cuda")]
+fn cuda_device(_name: &str, index: usize) -> Result<Device> {
+    Ok(Device::cuda(index))
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda_device(name: &str, _index: usize) -> Result<Device> {
+    Err(Error::invalid_argument(
+        "device",
+        format!(
+            "`{name}` needs tog-core's `cuda` feature: build with `--features cuda` (the `tog` package forwards it)"
+        ),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn device_names() {
+        assert_eq!(device_from_name("flex").expect("flex"), Device::flex());
+        for bad in ["gpu", "cuda:x", "", "Flex"] {
+            let err = device_from_name(bad).expect_err(bad);
+            assert!(err.to_string().contains("device"), "{err}");
+        }
+        #[cfg(not(feature = "cuda"))]
+        {
+            let err = device_from_name("cuda:1").expect_err("no cuda feature");
+            assert!(err.to_string().contains("--features cuda"), "{err}");
+        }
+    }
     use super::*;
     use crate::patch::{PatchBatch, PatchParams};
     use crate::tognet::net::StemKind;
