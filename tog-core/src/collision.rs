@@ -20,8 +20,6 @@
 //!   in space the camera saw to be empty (in front of the observed surface), so the
 //!   wrist never sweeps through space hidden behind an object.
 
-use std::collections::HashMap;
-
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -31,7 +29,7 @@ use crate::grasp::{Grasp, GraspSet};
 use crate::gripper::{GripperBox, GripperModel};
 use crate::images::DepthImage;
 use crate::plane::Plane;
-use crate::voxel::{SpatialHash, voxel_downsample};
+use crate::voxel::{CellMap, SpatialHash, voxel_downsample};
 
 /// Parameters of the cloud collision filter.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -152,7 +150,7 @@ pub struct HeightMap {
     e1: Vector3<f64>,
     e2: Vector3<f64>,
     cell: f64,
-    cells: HashMap<(i64, i64), f64>,
+    cells: CellMap<(i64, i64), f64>,
 }
 
 impl HeightMap {
@@ -169,7 +167,7 @@ impl HeightMap {
             e1,
             e2,
             cell,
-            cells: HashMap::new(),
+            cells: CellMap::default(),
         };
         for p in points {
             let h = plane.signed_distance(p);

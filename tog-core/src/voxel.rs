@@ -1,8 +1,55 @@
 //! Voxel downsampling and a uniform-grid spatial hash for radius queries.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::hash::{BuildHasherDefault, Hasher};
 
 use nalgebra::Point3;
+
+/// FxHash (rustc's hasher, with rustc-hash 2's final rotation): one multiply per word.
+/// The voxel maps' keys are small integer tuples computed from points, so SipHash's
+/// resistance to chosen keys buys nothing here and was the largest part of each lookup
+/// (the collision filter makes thousands per grasp).
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct CellHasher(u64);
+
+impl CellHasher {
+    const SEED: u64 = 0xf135_7aea_2e62_a9c5;
+
+    fn add(&mut self, word: u64) {
+        self.0 = self.0.wrapping_add(word).wrapping_mul(Self::SEED);
+    }
+}
+
+impl Hasher for CellHasher {
+    fn write(&mut self, bytes: &[u8]) {
+        for chunk in bytes.chunks(8) {
+            let mut word = [0u8; 8];
+            word[..chunk.len()].copy_from_slice(chunk);
+            self.add(u64::from_le_bytes(word));
+        }
+    }
+
+    fn write_u64(&mut self, i: u64) {
+        self.add(i);
+    }
+
+    fn write_i64(&mut self, i: i64) {
+        self.add(i as u64);
+    }
+
+    fn write_usize(&mut self, i: usize) {
+        self.add(i as u64);
+    }
+
+    fn finish(&self) -> u64 {
+        self.0.rotate_left(26)
+    }
+}
+
+/// A hash map keyed by voxel (or height-map cell) indices, hashed with [`CellHasher`].
+pub(crate) type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
+/// The set version of [`CellMap`].
+pub(crate) type CellSet<K> = HashSet<K, BuildHasherDefault<CellHasher>>;
 
 /// Index of the voxel of edge `size` metres holding `p` (floor of each coordinate / size).
 pub fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
@@ -41,7 +88,7 @@ fn downsample_with(
     points: &[Point3<f64>],
     cell: impl Fn(&Point3<f64>) -> (i64, i64, i64),
 ) -> Vec<Point3<f64>> {
-    let mut cells: HashMap<(i64, i64, i64), (nalgebra::Vector3<f64>, usize)> = HashMap::new();
+    let mut cells: CellMap<(i64, i64, i64), (nalgebra::Vector3<f64>, usize)> = CellMap::default();
     for p in points {
         let e = cells
             .entry(cell(p))
@@ -61,7 +108,7 @@ fn downsample_with(
 /// order. Keeps per-point attributes (normals, pixels) attached, unlike
 /// [`voxel_downsample`].
 pub fn voxel_representatives(points: &[Point3<f64>], size: f64) -> Vec<usize> {
-    let mut seen = std::collections::HashSet::new();
+    let mut seen = CellSet::default();
     (0..points.len())
         .filter(|&i| seen.insert(cell_of(&points[i], size)))
         .collect()
@@ -72,13 +119,13 @@ pub fn voxel_representatives(points: &[Point3<f64>], size: f64) -> Vec<usize> {
 pub struct SpatialHash {
     cell: f64,
     points: Vec<Point3<f64>>,
-    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+    cells: CellMap<(i64, i64, i64), Vec<u32>>,
 }
 
 impl SpatialHash {
     /// Indexes `points` with cells of edge `cell` metres (pick about the query radius).
     pub fn new(points: Vec<Point3<f64>>, cell: f64) -> Self {
-        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::new();
+        let mut cells: CellMap<(i64, i64, i64), Vec<u32>> = CellMap::default();
         for (i, p) in points.iter().enumerate() {
             cells.entry(cell_of(p, cell)).or_default().push(i as u32);
         }
