@@ -492,20 +492,6 @@ fn cuda_device(name: &str, _index: usize) -> Result<Device> {
 
 #[cfg(test)]
 mod tests {
-
-    #[test]
-    fn device_names() {
-        assert_eq!(device_from_name("flex").expect("flex"), Device::flex());
-        for bad in ["gpu", "cuda:x", "", "Flex"] {
-            let err = device_from_name(bad).expect_err(bad);
-            assert!(err.to_string().contains("device"), "{err}");
-        }
-        #[cfg(not(feature = "cuda"))]
-        {
-            let err = device_from_name("cuda:1").expect_err("no cuda feature");
-            assert!(err.to_string().contains("--features cuda"), "{err}");
-        }
-    }
     use super::*;
     use crate::patch::{PatchBatch, PatchParams};
     use crate::tognet::net::StemKind;
@@ -757,5 +743,19 @@ mod tests {
         let net = TogNet::untrained(tiny()).expect("net");
         assert!(net.infer(&patches(2, 32)).is_err());
         assert_eq!(net.infer(&patches(0, 16)).expect("empty").len, 0);
+    }
+
+    #[test]
+    fn device_names() {
+        assert_eq!(device_from_name("flex").expect("flex"), Device::flex());
+        for bad in ["gpu", "cuda:x", "", "Flex"] {
+            let err = device_from_name(bad).expect_err(bad);
+            assert!(err.to_string().contains("device"), "{err}");
+        }
+        #[cfg(not(feature = "cuda"))]
+        {
+            let err = device_from_name("cuda:1").expect_err("no cuda feature");
+            assert!(err.to_string().contains("--features cuda"), "{err}");
+        }
     }
 }
