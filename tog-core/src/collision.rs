@@ -20,6 +20,8 @@
 //!   in space the camera saw to be empty (in front of the observed surface), so the
 //!   wrist never sweeps through space hidden behind an object.
 
+use std::ops::ControlFlow;
+
 use nalgebra::{Matrix3, Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -29,7 +31,7 @@ use crate::grasp::{Grasp, GraspSet};
 use crate::gripper::{GripperBox, GripperModel};
 use crate::images::DepthImage;
 use crate::plane::Plane;
-use crate::voxel::{CellMap, SpatialHash, voxel_downsample};
+use crate::voxel::{CellMap, SpatialHash, in_box, voxel_downsample};
 
 /// Parameters of the cloud collision filter.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -115,23 +117,69 @@ const CORNERS: [(f64, f64, f64); 8] = [
 /// Sample positions across a box, in half extents.
 const GRID: [f64; 5] = [-1.0, -0.5, 0.0, 0.5, 1.0];
 
-/// Points on the surface of a box at spacing ≤ `step`, in half-extent units.
-fn box_surface_samples(b: &GripperBox, step: f64) -> impl Iterator<Item = (f64, f64, f64)> {
-    let n = |half: f64| ((2.0 * half / step).ceil() as usize).max(1);
-    let (nx, ny, nz) = (
-        n(b.half_extents.x),
-        n(b.half_extents.y),
-        n(b.half_extents.z),
-    );
-    let coord = |i: usize, n: usize| -1.0 + 2.0 * i as f64 / n as f64;
-    (0..=nx).flat_map(move |i| {
-        (0..=ny).flat_map(move |j| {
-            (0..=nz).filter_map(move |k| {
-                let on_face = i == 0 || i == nx || j == 0 || j == ny || k == 0 || k == nz;
-                on_face.then(|| (coord(i, nx), coord(j, ny), coord(k, nz)))
-            })
-        })
-    })
+/// A gripper part placed in the camera frame: centre, axes (the grasp's rotation) and
+/// half extents.
+#[derive(Clone, Copy, Debug)]
+struct PlacedBox {
+    center: Point3<f64>,
+    axes: Matrix3<f64>,
+    half: Vector3<f64>,
+}
+
+impl PlacedBox {
+    fn new(b: &GripperBox, grasp: &Grasp) -> Self {
+        Self {
+            center: Point3::from(grasp.rotation * b.center.coords + grasp.translation),
+            axes: grasp.rotation,
+            half: b.half_extents,
+        }
+    }
+
+    /// The camera-frame axis-aligned bounding box.
+    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
+        let reach = self.axes.abs() * self.half;
+        (self.center - reach, self.center + reach)
+    }
+}
+
+/// Whether an oriented box (centre offset `t` from an axis-aligned box's centre, unit
+/// axes as the columns of `r`, half extents `hb`) overlaps the axis-aligned box of half
+/// extents `ha`: the separating-axis test over the 15 candidate axes (Ericson,
+/// *Real-Time Collision Detection*, 4.4.1). Touching boxes do not overlap.
+fn obb_overlaps_aabb(
+    t: &Vector3<f64>,
+    r: &Matrix3<f64>,
+    hb: &Vector3<f64>,
+    ha: &Vector3<f64>,
+) -> bool {
+    // the epsilon keeps the cross-product axes robust when two edges are parallel
+    let abs_r = r.abs().add_scalar(1e-12);
+    for i in 0..3 {
+        let rb = abs_r[(i, 0)] * hb.x + abs_r[(i, 1)] * hb.y + abs_r[(i, 2)] * hb.z;
+        if t[i].abs() >= ha[i] + rb {
+            return false;
+        }
+    }
+    for j in 0..3 {
+        let ra = abs_r[(0, j)] * ha.x + abs_r[(1, j)] * ha.y + abs_r[(2, j)] * ha.z;
+        let d = t.x * r[(0, j)] + t.y * r[(1, j)] + t.z * r[(2, j)];
+        if d.abs() >= ra + hb[j] {
+            return false;
+        }
+    }
+    for i in 0..3 {
+        let (i1, i2) = ((i + 1) % 3, (i + 2) % 3);
+        for j in 0..3 {
+            let (j1, j2) = ((j + 1) % 3, (j + 2) % 3);
+            let ra = ha[i1] * abs_r[(i2, j)] + ha[i2] * abs_r[(i1, j)];
+            let rb = hb[j1] * abs_r[(i, j2)] + hb[j2] * abs_r[(i, j1)];
+            let d = t[i2] * r[(i1, j)] - t[i1] * r[(i2, j)];
+            if d.abs() >= ra + rb {
+                return false;
+            }
+        }
+    }
+    true
 }
 
 /// A voxelised scene cloud ready to check grasps against.
@@ -190,6 +238,57 @@ impl HeightMap {
         let h = self.plane.signed_distance(p);
         h < 0.0 || self.cells.get(&self.key(p)).is_some_and(|&top| top > h)
     }
+
+    /// Whether any point of the box (camera-frame `center`, unit `axes` as columns,
+    /// `half` extents) is occupied ([`HeightMap::is_occupied`]). Exact: each cell under
+    /// the box's footprint is a column from the plane up to its top, tested against the
+    /// box with the separating-axis test.
+    pub fn overlaps_box(
+        &self,
+        center: &Point3<f64>,
+        axes: &Matrix3<f64>,
+        half: &Vector3<f64>,
+    ) -> bool {
+        let n = self.plane.normal.into_inner();
+        // the plane frame: e1, e2 along the plane, n up from it
+        let frame = Matrix3::from_rows(&[self.e1.transpose(), self.e2.transpose(), n.transpose()]);
+        let r = frame * axes;
+        let c = Vector3::new(
+            center.coords.dot(&self.e1),
+            center.coords.dot(&self.e2),
+            self.plane.signed_distance(center),
+        );
+        let reach = r.abs() * half;
+        let low = c.z - reach.z;
+        if low < 0.0 {
+            return true;
+        }
+        let span =
+            |lo: f64, hi: f64| (lo / self.cell).floor() as i64..=(hi / self.cell).floor() as i64;
+        let half_cell = self.cell / 2.0;
+        for i in span(c.x - reach.x, c.x + reach.x) {
+            for j in span(c.y - reach.y, c.y + reach.y) {
+                let Some(&top) = self.cells.get(&(i, j)) else {
+                    continue;
+                };
+                if top <= low {
+                    continue;
+                }
+                // the cell's occupied column, cut off a cell below the box
+                let bottom = low - self.cell;
+                let column_center = Vector3::new(
+                    (i as f64 + 0.5) * self.cell,
+                    (j as f64 + 0.5) * self.cell,
+                    (bottom + top) / 2.0,
+                );
+                let column_half = Vector3::new(half_cell, half_cell, (top - bottom) / 2.0);
+                if obb_overlaps_aabb(&(c - column_center), &r, half, &column_half) {
+                    return true;
+                }
+            }
+        }
+        false
+    }
 }
 
 impl CollisionFilter {
@@ -243,6 +342,18 @@ impl CollisionFilter {
 
     /// Checks one grasp (its width and depth; the gripper's own height and finger sizes).
     pub fn check(&self, grasp: &Grasp) -> CollisionReport {
+        self.evaluate(grasp, false)
+    }
+
+    /// `self.check(grasp).is_free()`, stopping at the first check that fails (the
+    /// cheapest run first), so rejected grasps cost less.
+    pub fn is_free(&self, grasp: &Grasp) -> bool {
+        self.evaluate(grasp, true).is_free()
+    }
+
+    /// The checks of one grasp. With `stop_early` the first failing check returns at
+    /// once: the report's `is_free()` is still exact, its other fields may be partial.
+    fn evaluate(&self, grasp: &Grasp, stop_early: bool) -> CollisionReport {
         let gm = &self.params.gripper;
         let opened = (grasp.width + self.params.opening_margin)
             .min(gm.max_width)
@@ -250,35 +361,15 @@ impl CollisionFilter {
         let boxes = gm.boxes(opened, grasp.depth);
         let solid = boxes.inflated(self.params.safety_margin);
         let closing = gm.boxes(grasp.width, grasp.depth).closing;
-        let rt: Matrix3<f64> = grasp.rotation.transpose();
-        let t = grasp.point();
-        let (mut colliding, mut inner) = (0usize, 0usize);
-        self.scene.for_each_within(
-            &t,
-            gm.bounding_radius(opened, grasp.depth) + self.params.safety_margin,
-            |_, p| {
-                let local = Point3::from(rt * (p - t));
-                if solid.left.contains(&local)
-                    || solid.right.contains(&local)
-                    || solid.palm.contains(&local)
-                    || solid.approach.contains(&local)
-                {
-                    colliding += 1;
-                } else if closing.contains(&local) {
-                    inner += 1;
-                }
-            },
-        );
-        let voxel_volume = self.params.voxel_size.powi(3);
-        let gripper_volume = boxes.left.volume()
-            + boxes.right.volume()
-            + boxes.palm.volume()
-            + boxes.approach.volume();
-        let collides = colliding as f64 / (gripper_volume / voxel_volume + 1e-6)
-            > self.params.collision_thresh;
-        let empty_by_volume =
-            (inner as f64) < self.params.empty_thresh * closing.volume() / voxel_volume;
-        let empty = inner < self.params.min_inner_points || empty_by_volume;
+        let parts = [solid.left, solid.right, solid.palm, solid.approach];
+        let mut report = CollisionReport {
+            colliding_points: 0,
+            inner_points: 0,
+            collides: false,
+            empty: false,
+            below_support: false,
+            hidden: false,
+        };
         let to_camera = |b: &GripperBox, x: f64, y: f64, z: f64| {
             let local = b.center
                 + Vector3::new(
@@ -288,23 +379,18 @@ impl CollisionFilter {
                 );
             Point3::from(grasp.rotation * local.coords + grasp.translation)
         };
-        let parts = [solid.left, solid.right, solid.palm, solid.approach];
-        let below_support = self.support.as_ref().is_some_and(|(plane, heights)| {
-            let below_plane = parts.iter().any(|b| {
+        let below_plane = self.support.as_ref().is_some_and(|(plane, _)| {
+            parts.iter().any(|b| {
                 CORNERS.iter().any(|&(x, y, z)| {
                     plane.signed_distance(&to_camera(b, x, y, z)) < self.params.plane_clearance
                 })
-            });
-            // only grasps that pass the cheaper checks pay for the height map
-            below_plane
-                || (!collides
-                    && !empty
-                    && parts.iter().any(|b| {
-                        box_surface_samples(b, heights.cell)
-                            .any(|(x, y, z)| heights.is_occupied(&to_camera(b, x, y, z)))
-                    }))
+            })
         });
-        let hidden = self.visibility.as_ref().is_some_and(|(depth, k)| {
+        report.below_support = below_plane;
+        if stop_early && below_plane {
+            return report;
+        }
+        report.hidden = self.visibility.as_ref().is_some_and(|(depth, k)| {
             [solid.palm, solid.approach].iter().any(|b| {
                 GRID.iter().any(|&x| {
                     GRID.iter().any(|&y| {
@@ -324,23 +410,70 @@ impl CollisionFilter {
                 })
             })
         });
-        CollisionReport {
-            colliding_points: colliding,
-            inner_points: inner,
-            collides,
-            empty,
-            below_support,
-            hidden,
+        if stop_early && report.hidden {
+            return report;
         }
+        // the scene points in the parts' camera-frame bounding boxes, each visited once
+        // (in the first box that holds it)
+        let voxel_volume = self.params.voxel_size.powi(3);
+        let gripper_volume = boxes.left.volume()
+            + boxes.right.volume()
+            + boxes.palm.volume()
+            + boxes.approach.volume();
+        let in_voxels = gripper_volume / voxel_volume + 1e-6;
+        let too_many =
+            |colliding: usize| colliding as f64 / in_voxels > self.params.collision_thresh;
+        let rt: Matrix3<f64> = grasp.rotation.transpose();
+        let t = grasp.point();
+        let aabbs = [solid.left, solid.right, solid.palm, solid.approach, closing]
+            .map(|b| PlacedBox::new(&b, grasp).aabb());
+        let (mut colliding, mut inner) = (0usize, 0usize);
+        for (k, (lo, hi)) in aabbs.iter().enumerate() {
+            let flow = self.scene.try_for_each_in_box(lo, hi, |_, p| {
+                if aabbs[..k].iter().any(|(l, h)| in_box(p, l, h)) {
+                    return ControlFlow::Continue(());
+                }
+                let local = Point3::from(rt * (p - t));
+                if parts.iter().any(|b| b.contains(&local)) {
+                    colliding += 1;
+                    if stop_early && too_many(colliding) {
+                        return ControlFlow::Break(());
+                    }
+                } else if closing.contains(&local) {
+                    inner += 1;
+                }
+                ControlFlow::Continue(())
+            });
+            if flow.is_break() {
+                break;
+            }
+        }
+        report.colliding_points = colliding;
+        report.inner_points = inner;
+        report.collides = too_many(colliding);
+        if stop_early && report.collides {
+            return report;
+        }
+        let empty_by_volume =
+            (inner as f64) < self.params.empty_thresh * closing.volume() / voxel_volume;
+        report.empty = inner < self.params.min_inner_points || empty_by_volume;
+        // only grasps that pass the cheaper checks pay for the height map
+        if !below_plane
+            && !report.collides
+            && !report.empty
+            && let Some((_, heights)) = &self.support
+        {
+            report.below_support = parts.iter().any(|b| {
+                let placed = PlacedBox::new(b, grasp);
+                heights.overlaps_box(&placed.center, &placed.axes, &placed.half)
+            });
+        }
+        report
     }
 
     /// The grasps that neither collide nor are empty, in their order.
     pub fn filter(&self, grasps: &GraspSet) -> GraspSet {
-        grasps
-            .iter()
-            .filter(|g| self.check(g).is_free())
-            .copied()
-            .collect()
+        grasps.iter().filter(|g| self.is_free(g)).copied().collect()
     }
 }
 
@@ -456,5 +589,175 @@ mod tests {
         assert!(air.empty && !air.collides, "{air:?}");
         let set: GraspSet = vec![top_down(0.0, 0.06, 0.015), top_down(0.12, 0.06, 0.01)].into();
         assert_eq!(f.filter(&set).len(), 1);
+    }
+
+    /// Grasps of every orientation, width and depth around the cube scene.
+    fn random_grasps(n: usize, seed: u64) -> Vec<Grasp> {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut out = Vec::new();
+        while out.len() < n {
+            let unit = |rng: &mut rand_chacha::ChaCha8Rng| -> Vector3<f64> {
+                Vector3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                )
+            };
+            let mut approach = unit(&mut rng);
+            // mostly from the camera's side, as a detector proposes them
+            approach.z = approach.z.abs() + 0.3;
+            let closing = unit(&mut rng);
+            let centre = Point3::new(
+                rng.random_range(-0.04..0.04),
+                rng.random_range(-0.04..0.04),
+                rng.random_range(0.46..0.5),
+            );
+            let width = rng.random_range(0.01..0.085);
+            let depth = rng.random_range(0.0..0.04);
+            if let Some(g) = Grasp::from_axes(&centre, &approach, &closing, width, depth, 1.0) {
+                out.push(g);
+            }
+        }
+        out
+    }
+
+    fn cube_filter() -> CollisionFilter {
+        let pts = cube_scene();
+        let plane = Plane {
+            normal: nalgebra::Unit::new_normalize(Vector3::new(0.0, 0.0, -1.0)),
+            offset: -0.52,
+        };
+        let k = CameraIntrinsics::graspnet_realsense();
+        let mut depth = vec![0.0f32; (k.width * k.height) as usize];
+        for p in &pts {
+            if let Some(uv) = k.project(p)
+                && let Some((u, v)) = k.pixel(uv.x, uv.y)
+            {
+                let d = &mut depth[(v * k.width + u) as usize];
+                if *d == 0.0 || (p.z as f32) < *d {
+                    *d = p.z as f32;
+                }
+            }
+        }
+        let depth = DepthImage::new(k.width, k.height, depth).expect("depth");
+        CollisionFilter::new(&pts, CollisionParams::default())
+            .expect("valid")
+            .with_support(plane, &pts)
+            .with_visibility(depth, k)
+    }
+
+    #[test]
+    fn the_point_counts_match_a_scan_of_every_point_and_is_free_matches_check() {
+        let f = cube_filter();
+        let gm = f.params.gripper;
+        let (mut free, mut collides, mut empty, mut below, mut hidden) = (0, 0, 0, 0, 0);
+        for g in random_grasps(400, 5) {
+            let r = f.check(&g);
+            // the reference: every downsampled point against the boxes
+            let opened = (g.width + f.params.opening_margin)
+                .min(gm.max_width)
+                .max(g.width);
+            let solid = gm.boxes(opened, g.depth).inflated(f.params.safety_margin);
+            let closing = gm.boxes(g.width, g.depth).closing;
+            let (mut c, mut i) = (0, 0);
+            for p in f.scene.points() {
+                let q = Point3::from(g.rotation.transpose() * (p - g.point()));
+                if [solid.left, solid.right, solid.palm, solid.approach]
+                    .iter()
+                    .any(|b| b.contains(&q))
+                {
+                    c += 1;
+                } else if closing.contains(&q) {
+                    i += 1;
+                }
+            }
+            assert_eq!((r.colliding_points, r.inner_points), (c, i), "{g:?}");
+            assert_eq!(f.is_free(&g), r.is_free(), "{g:?} {r:?}");
+            free += usize::from(r.is_free());
+            collides += usize::from(r.collides);
+            empty += usize::from(r.empty);
+            below += usize::from(r.below_support);
+            hidden += usize::from(r.hidden);
+        }
+        // the sample reaches every outcome
+        assert!(
+            free > 0 && collides > 0 && empty > 0 && below > 0 && hidden > 0,
+            "free {free} collides {collides} empty {empty} below {below} hidden {hidden}"
+        );
+    }
+
+    #[test]
+    fn the_height_map_box_test_agrees_with_dense_sampling() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        // a tilted plane and a few blocks standing on it
+        let plane = Plane {
+            normal: nalgebra::Unit::new_normalize(Vector3::new(0.2, -0.1, 1.0)),
+            offset: 0.0,
+        };
+        let n = plane.normal.into_inner();
+        let (u, v) = (
+            n.cross(&Vector3::x()).normalize(),
+            n.cross(&n.cross(&Vector3::x()).normalize()),
+        );
+        let mut pts = Vec::new();
+        for (cu, cv, top) in [(0.0, 0.0, 0.03), (0.03, -0.01, 0.012), (-0.02, 0.025, 0.05)] {
+            for a in 0..10 {
+                for b in 0..10 {
+                    let h: f64 = rng.random_range(0.5..1.0) * top;
+                    pts.push(Point3::from(
+                        u * (cu + 0.001 * a as f64) + v * (cv + 0.001 * b as f64) + n * h,
+                    ));
+                }
+            }
+        }
+        let map = HeightMap::new(&pts, plane, 0.003);
+        let (mut hits, mut misses) = (0, 0);
+        for _ in 0..300 {
+            let axes = *nalgebra::Rotation3::from_scaled_axis(Vector3::new(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+            ))
+            .matrix();
+            let half = Vector3::new(
+                rng.random_range(0.001..0.01),
+                rng.random_range(0.001..0.01),
+                rng.random_range(0.001..0.01),
+            );
+            let c = Point3::from(
+                u * rng.random_range(-0.04..0.05)
+                    + v * rng.random_range(-0.03..0.05)
+                    + n * rng.random_range(0.0..0.08),
+            );
+            let sampled = |grow: f64, steps: i32| {
+                let s = f64::from(steps);
+                (-steps..=steps).any(|i| {
+                    (-steps..=steps).any(|j| {
+                        (-steps..=steps).any(|k| {
+                            let l = Vector3::new(f64::from(i), f64::from(j), f64::from(k)) / s;
+                            let p = c + axes * (l.component_mul(&half.add_scalar(grow)));
+                            map.is_occupied(&p)
+                        })
+                    })
+                })
+            };
+            let exact = map.overlaps_box(&c, &axes, &half);
+            if sampled(0.0, 12) {
+                assert!(exact, "a sample inside is occupied: {c:?} {half:?}");
+            }
+            if exact {
+                // what the test found lies within 0.5 mm of the box
+                assert!(
+                    sampled(0.0005, 40),
+                    "no occupied sample near: {c:?} {half:?}"
+                );
+                hits += 1;
+            } else {
+                misses += 1;
+            }
+        }
+        assert!(hits > 30 && misses > 30, "hits {hits} misses {misses}");
     }
 }

@@ -2,6 +2,7 @@
 
 use std::collections::{HashMap, HashSet};
 use std::hash::{BuildHasherDefault, Hasher};
+use std::ops::ControlFlow;
 
 use nalgebra::Point3;
 
@@ -50,6 +51,12 @@ impl Hasher for CellHasher {
 pub(crate) type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
 /// The set version of [`CellMap`].
 pub(crate) type CellSet<K> = HashSet<K, BuildHasherDefault<CellHasher>>;
+
+/// Whether `p` lies in the axis-aligned box `[lo, hi]`, boundary included: the test
+/// [`SpatialHash::for_each_in_box`] applies.
+pub fn in_box(p: &Point3<f64>, lo: &Point3<f64>, hi: &Point3<f64>) -> bool {
+    (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i])
+}
 
 /// Index of the voxel of edge `size` metres holding `p` (floor of each coordinate / size).
 pub fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
@@ -167,6 +174,47 @@ impl SpatialHash {
         }
     }
 
+    /// Calls `f(index, point)` for every point inside the axis-aligned box `[lo, hi]`
+    /// (boundary included), until `f` breaks; returns what `f` broke with.
+    pub fn try_for_each_in_box<B>(
+        &self,
+        lo: &Point3<f64>,
+        hi: &Point3<f64>,
+        mut f: impl FnMut(usize, &Point3<f64>) -> ControlFlow<B>,
+    ) -> ControlFlow<B> {
+        let (c0, c1) = (cell_of(lo, self.cell), cell_of(hi, self.cell));
+        for x in c0.0..=c1.0 {
+            for y in c0.1..=c1.1 {
+                for z in c0.2..=c1.2 {
+                    let Some(ids) = self.cells.get(&(x, y, z)) else {
+                        continue;
+                    };
+                    for &i in ids {
+                        let p = &self.points[i as usize];
+                        if in_box(p, lo, hi) {
+                            f(i as usize, p)?;
+                        }
+                    }
+                }
+            }
+        }
+        ControlFlow::Continue(())
+    }
+
+    /// Calls `f(index, point)` for every point inside the axis-aligned box `[lo, hi]`
+    /// (boundary included).
+    pub fn for_each_in_box(
+        &self,
+        lo: &Point3<f64>,
+        hi: &Point3<f64>,
+        mut f: impl FnMut(usize, &Point3<f64>),
+    ) {
+        let _ = self.try_for_each_in_box::<()>(lo, hi, |i, p| {
+            f(i, p);
+            ControlFlow::Continue(())
+        });
+    }
+
     /// Indices of the points within `radius` of `q`, ascending.
     pub fn within(&self, q: &Point3<f64>, radius: f64) -> Vec<usize> {
         let mut out = Vec::new();
@@ -235,5 +283,53 @@ mod tests {
             h.nearest_distance(&Point3::new(5.0, 5.0, 5.0), 0.1)
                 .is_none()
         );
+    }
+
+    #[test]
+    fn box_queries_match_brute_force_and_stop_when_told() {
+        let pts: Vec<Point3<f64>> = (0..800)
+            .map(|i| {
+                let t = i as f64 * 0.23;
+                Point3::new(t.sin() * 0.1, (t * 1.7).cos() * 0.1, (t * 0.3).sin() * 0.1)
+            })
+            .collect();
+        let h = SpatialHash::new(pts.clone(), 0.03);
+        // boxes smaller and larger than a cell, one straddling the origin's cell edges
+        for (lo, hi) in [
+            (
+                Point3::new(-0.02, -0.05, -0.01),
+                Point3::new(0.04, 0.01, 0.06),
+            ),
+            (
+                Point3::new(0.001, 0.001, 0.001),
+                Point3::new(0.009, 0.2, 0.2),
+            ),
+            (Point3::new(-1.0, -1.0, -1.0), Point3::new(1.0, 1.0, 1.0)),
+        ] {
+            let mut got = Vec::new();
+            h.for_each_in_box(&lo, &hi, |i, _| got.push(i));
+            got.sort_unstable();
+            let brute: Vec<usize> = (0..pts.len())
+                .filter(|&i| in_box(&pts[i], &lo, &hi))
+                .collect();
+            assert!(!brute.is_empty());
+            assert_eq!(got, brute);
+            let mut seen = 0;
+            let r = h.try_for_each_in_box(&lo, &hi, |i, _| {
+                seen += 1;
+                if seen == 3 {
+                    ControlFlow::Break(i)
+                } else {
+                    ControlFlow::Continue(())
+                }
+            });
+            if brute.len() >= 3 {
+                assert!(matches!(r, ControlFlow::Break(i) if brute.contains(&i)));
+                assert_eq!(seen, 3);
+            } else {
+                assert_eq!(r, ControlFlow::Continue(()));
+                assert_eq!(seen, brute.len());
+            }
+        }
     }
 }

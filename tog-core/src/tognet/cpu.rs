@@ -155,6 +155,17 @@ impl FoldedConv {
             for ky in 0..k {
                 for kx in 0..k {
                     let row = ((c * k + ky) * k + kx) * n;
+                    // the output columns xo whose input column xo·s + kx − p is inside
+                    let first = p.saturating_sub(kx).div_ceil(s);
+                    let last = if x.w + p > kx {
+                        ((x.w + p - kx - 1) / s + 1).min(wo)
+                    } else {
+                        0
+                    };
+                    if first >= last {
+                        continue;
+                    }
+                    let ix0 = first * s + kx - p;
                     for b in 0..x.b {
                         let plane = &x.data[(c * x.b + b) * x.h * x.w..][..x.h * x.w];
                         for y in 0..ho {
@@ -163,11 +174,12 @@ impl FoldedConv {
                                 continue;
                             }
                             let src = &plane[iy as usize * x.w..][..x.w];
-                            let dst = &mut cols[row + (b * ho + y) * wo..][..wo];
-                            for (xo, d) in dst.iter_mut().enumerate() {
-                                let ix = (xo * s + kx) as isize - p as isize;
-                                if ix >= 0 && ix < x.w as isize {
-                                    *d = src[ix as usize];
+                            let dst = &mut cols[row + (b * ho + y) * wo..][first..last];
+                            if s == 1 {
+                                dst.copy_from_slice(&src[ix0..ix0 + dst.len()]);
+                            } else {
+                                for (d, v) in dst.iter_mut().zip(src[ix0..].iter().step_by(s)) {
+                                    *d = *v;
                                 }
                             }
                         }
@@ -197,6 +209,55 @@ impl Dense {
 }
 
 impl CpuTogNet {
+    /// [`Self::forward`] with the batch split into up to `threads` parts that run at
+    /// once (scoped threads; this one runs the first part). Patches are independent,
+    /// so the outputs are those of one pass.
+    pub(crate) fn forward_threaded(
+        &self,
+        patches: &[f32],
+        b: usize,
+        channels: usize,
+        s: usize,
+        threads: usize,
+    ) -> CpuOutputs {
+        let threads = threads.clamp(1, b.max(1));
+        if threads == 1 {
+            return self.forward(patches, b, channels, s);
+        }
+        let per = b.div_ceil(threads);
+        let stride = channels * s * s;
+        let mut chunks = patches.chunks(per * stride);
+        let head = chunks.next().unwrap_or_default();
+        let parts: Vec<CpuOutputs> = std::thread::scope(|scope| {
+            let rest: Vec<_> = chunks
+                .map(|chunk| {
+                    scope.spawn(move || self.forward(chunk, chunk.len() / stride, channels, s))
+                })
+                .collect();
+            let mut parts = vec![self.forward(head, head.len() / stride, channels, s)];
+            for handle in rest {
+                match handle.join() {
+                    Ok(part) => parts.push(part),
+                    Err(panic) => std::panic::resume_unwind(panic),
+                }
+            }
+            parts
+        });
+        let mut out = CpuOutputs {
+            theta_logits: Vec::new(),
+            theta_residual: Vec::new(),
+            anchor_logits: Vec::new(),
+            anchor_reg: Vec::new(),
+        };
+        for part in parts {
+            out.theta_logits.extend(part.theta_logits);
+            out.theta_residual.extend(part.theta_residual);
+            out.anchor_logits.extend(part.anchor_logits);
+            out.anchor_reg.extend(part.anchor_reg);
+        }
+        out
+    }
+
     /// The forward pass of `b` patches `[B, channels, S, S]` (row-major, channels R, G, B,
     /// X, Y, Z).
     pub(crate) fn forward(

@@ -25,6 +25,7 @@ use crate::patch::crop_patches;
 use crate::plane::{PlaneParams, fit_dominant_plane};
 use crate::sampling::sample_region_centres;
 use crate::target::Target;
+use crate::voxel::SpatialHash;
 
 /// Settings of [`TogNetDetector`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -156,16 +157,20 @@ pub fn fit_width(
     margin: f64,
     min_points: usize,
 ) -> GraspSet {
+    let index = SpatialHash::new(points.to_vec(), FIT_CELL);
     grasps
         .iter()
-        .map(|g| fit_width_of(g, points, gripper, margin, min_points))
+        .map(|g| fit_width_of(g, &index, gripper, margin, min_points))
         .collect()
 }
+
+/// Cell edge of the index [`fit_width`] queries, metres (about a closing region's size).
+const FIT_CELL: f64 = 0.03;
 
 /// [`fit_width`] of one grasp.
 fn fit_width_of(
     g: &Grasp,
-    points: &[Point3<f64>],
+    points: &SpatialHash,
     gripper: &GripperModel,
     margin: f64,
     min_points: usize,
@@ -173,11 +178,21 @@ fn fit_width_of(
     let closing = gripper.boxes(g.width, g.depth).closing;
     let rt = g.rotation.transpose();
     let t = g.point();
-    let (n, reach) = points
-        .iter()
-        .map(|p| Point3::from(rt * (p - t)))
-        .filter(|q| closing.contains(q))
-        .fold((0usize, 0.0f64), |(n, r), q| (n + 1, r.max(q.y.abs())));
+    // the points in the closing region's camera-frame bounding box, then in the region
+    let centre = g.rotation * closing.center.coords + g.translation;
+    let reach_cam = g.rotation.abs() * closing.half_extents;
+    let (mut n, mut reach) = (0usize, 0.0f64);
+    points.for_each_in_box(
+        &Point3::from(centre - reach_cam),
+        &Point3::from(centre + reach_cam),
+        |_, p| {
+            let q = Point3::from(rt * (p - t));
+            if closing.contains(&q) {
+                n += 1;
+                reach = reach.max(q.y.abs());
+            }
+        },
+    );
     let mut out = *g;
     if n >= min_points.max(1) {
         out.width = (2.0 * reach + margin).min(g.width);
@@ -194,6 +209,38 @@ fn push_variants(g: Grasp, push: f64) -> impl Iterator<Item = Grasp> {
         v.translation += (k as f64 * PUSH_STEP) * g.approach();
         v
     })
+}
+
+/// What filtering `candidates` (each replaced by `free_variant`, or dropped when it has
+/// none) and then running greedy NMS keeps, at most `max` grasps, best first; cheaper:
+/// in score order, a candidate that a kept grasp already suppresses is dropped before
+/// `free_variant` runs on it when `same_pose` says its variant keeps its pose.
+fn free_nms(
+    candidates: &[Grasp],
+    nms: &NmsParams,
+    max: usize,
+    same_pose: bool,
+    free_variant: impl Fn(&Grasp) -> Option<Grasp>,
+) -> Vec<Grasp> {
+    let mut order: Vec<usize> = (0..candidates.len()).collect();
+    order.sort_by(|&i, &j| candidates[j].score.total_cmp(&candidates[i].score));
+    let suppressed = |kept: &[Grasp], g: &Grasp| kept.iter().any(|k| nms.suppresses(k, g));
+    let mut kept = Vec::new();
+    for i in order {
+        if kept.len() == max {
+            break;
+        }
+        let g = &candidates[i];
+        if same_pose && suppressed(&kept, g) {
+            continue;
+        }
+        if let Some(v) = free_variant(g)
+            && !suppressed(&kept, &v)
+        {
+            kept.push(v);
+        }
+    }
+    kept
 }
 
 /// TOGNet as a grasp detector.
@@ -285,11 +332,12 @@ impl TogNetDetector {
         centres
     }
 
+    /// The filter over the scene around `centres` ([`TogNetDetectorConfig::context`]).
     fn collision_filter(
-        &self,
         frame: &RgbdFrame,
         centres: &[Point3<f64>],
         params: CollisionParams,
+        context: f64,
     ) -> Result<CollisionFilter> {
         let mut lo = Point3::new(f64::INFINITY, f64::INFINITY, f64::INFINITY);
         let mut hi = -lo;
@@ -297,7 +345,7 @@ impl TogNetDetector {
             lo = lo.inf(c);
             hi = hi.sup(c);
         }
-        let m = self.config.context;
+        let m = context;
         // Every STRIDE-th pixel of the rectangle that can see the box (the centres'
         // footprint grown by the margin at the box's nearest depth): at TOGNet's working
         // distances that is ~2 mm between points, finer than the filter's 4 mm voxels.
@@ -350,7 +398,22 @@ impl GraspDetector for TogNetDetector {
             return Ok(GraspSet::new());
         }
         let patches = crop_patches(frame, &centres, &self.net.config().patch)?;
-        let preds = self.net.infer(&patches)?;
+        // the filter's scene is built on another thread while the network runs
+        let (preds, filter) = std::thread::scope(|scope| {
+            let (centres, context) = (&centres, self.config.context);
+            let filter = self.config.collision.map(|params| {
+                scope.spawn(move || Self::collision_filter(frame, centres, params, context))
+            });
+            let preds = self.net.infer(&patches);
+            let filter = filter.map(|handle| {
+                handle
+                    .join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            });
+            (preds, filter)
+        });
+        let preds = preds?;
+        let filter = filter.transpose()?;
         let max_width = self
             .config
             .collision
@@ -367,14 +430,17 @@ impl GraspDetector for TogNetDetector {
             .config
             .collision
             .map_or_else(GripperModel::robotiq_2f85, |c| c.gripper);
-        let fit = |g: &Grasp| match self.config.fit_width {
-            Some(margin) => fit_width_of(g, cloud.points(), &gripper, margin, 3),
-            None => *g,
+        let index = self
+            .config
+            .fit_width
+            .map(|_| SpatialHash::new(cloud.points().to_vec(), FIT_CELL));
+        let fit = |g: &Grasp| match (self.config.fit_width, &index) {
+            (Some(margin), Some(index)) => fit_width_of(g, index, &gripper, margin, 3),
+            _ => *g,
         };
         // collisions before NMS: a cluster whose best member collides keeps its best
         // free one (as the antipodal baselines do)
-        if let Some(params) = self.config.collision {
-            let filter = self.collision_filter(frame, &centres, params)?;
+        if let Some(filter) = filter {
             let variants = |g: &Grasp| push_variants(*g, self.config.push_deeper).map(|v| fit(&v));
             if tracing::enabled!(tracing::Level::DEBUG) {
                 let reports: Vec<_> = grasps
@@ -396,15 +462,24 @@ impl GraspDetector for TogNetDetector {
                     "collision filter"
                 );
             }
-            // the deepest free variant of each
+            // the deepest free variant of each, through NMS; without a push a variant
+            // has its candidate's pose (fit_width changes only the width)
+            let candidates: Vec<Grasp> = grasps.iter().copied().collect();
+            grasps = free_nms(
+                &candidates,
+                &self.config.nms,
+                self.config.max_grasps,
+                self.config.push_deeper == 0.0,
+                |g| variants(g).find(|v| filter.is_free(v)),
+            )
+            .into();
+        } else {
             grasps = grasps
                 .iter()
-                .filter_map(|g| variants(g).find(|v| filter.check(v).is_free()))
-                .collect();
-        } else {
-            grasps = grasps.iter().map(fit).collect();
+                .map(fit)
+                .collect::<GraspSet>()
+                .nms(&self.config.nms);
         }
-        let mut grasps = grasps.nms(&self.config.nms);
         grasps.sort_by_score();
         Ok(grasps.top_k(self.config.max_grasps))
     }
@@ -418,6 +493,65 @@ mod tests {
     fn grasp(width: f64) -> Grasp {
         // approach +x, closing +y, grasp point at the origin
         Grasp::from_pose(&Isometry3::identity(), width, 0.02, 1.0)
+    }
+
+    #[test]
+    fn free_nms_keeps_what_filtering_then_nms_keeps() {
+        use crate::nms::nms_indices;
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let nms = NmsParams::default();
+        for round in 0..40 {
+            let candidates: Vec<Grasp> = (0..120)
+                .filter_map(|_| {
+                    let mut g = Grasp::from_axes(
+                        &Point3::new(
+                            rng.random_range(-0.05..0.05),
+                            rng.random_range(-0.05..0.05),
+                            0.5,
+                        ),
+                        &nalgebra::Vector3::new(
+                            rng.random_range(-0.5..0.5),
+                            rng.random_range(-0.5..0.5),
+                            1.0,
+                        ),
+                        &nalgebra::Vector3::new(
+                            rng.random_range(-1.0..1.0),
+                            rng.random_range(-1.0..1.0),
+                            0.0,
+                        ),
+                        0.05,
+                        0.02,
+                        // coarse scores, so that ties occur
+                        f64::from(rng.random_range(0u8..20)) / 20.0,
+                    )?;
+                    g.object_id = rng.random_range(0..1000);
+                    Some(g)
+                })
+                .collect();
+            // "free" on a fixed subset; the variant narrows the width, or also moves
+            // the grasp when the pose changes
+            let moves = round % 2 == 1;
+            let variant = |g: &Grasp| {
+                (g.object_id % 3 != 0).then(|| {
+                    let mut v = *g;
+                    v.width = 0.04;
+                    if moves {
+                        v.translation += 0.01 * g.approach();
+                    }
+                    v
+                })
+            };
+            let filtered: Vec<Grasp> = candidates.iter().filter_map(variant).collect();
+            let mut reference: Vec<Grasp> = nms_indices(&filtered, &nms)
+                .into_iter()
+                .map(|i| filtered[i])
+                .collect();
+            reference.truncate(7);
+            let got = free_nms(&candidates, &nms, 7, !moves, variant);
+            assert_eq!(got, reference, "round {round}");
+            assert!(!got.is_empty());
+        }
     }
 
     #[test]

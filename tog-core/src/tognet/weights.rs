@@ -169,6 +169,8 @@ pub struct TogNet {
     /// The folded CPU path ([`super::cpu`]), present while the network is on burn's CPU
     /// device.
     cpu: Option<Arc<CpuTogNet>>,
+    /// Threads the CPU path splits a batch across ([`TogNet::with_threads`]).
+    threads: usize,
 }
 
 /// The network's outputs for K patches, on the host.
@@ -213,7 +215,21 @@ impl TogNet {
             config,
             device,
             cpu,
+            threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
         }
+    }
+
+    /// Splits each batch on the CPU path across at most `threads` threads (at least 1;
+    /// the default is the machine's available parallelism). The outputs do not depend
+    /// on it. Other devices ignore it.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.threads = threads.max(1);
+        self
+    }
+
+    /// The CPU path's thread count ([`TogNet::with_threads`]).
+    pub fn threads(&self) -> usize {
+        self.threads
     }
 
     fn cpu_path(model: &TogNetModel, device: &Device) -> Option<Arc<CpuTogNet>> {
@@ -389,7 +405,7 @@ impl TogNet {
             return Ok(RegionPredictions::empty());
         }
         let s = patches.params.size;
-        let out = cpu.forward(&patches.data, k, PATCH_CHANNELS, s);
+        let out = cpu.forward_threaded(&patches.data, k, PATCH_CHANNELS, s, self.threads);
         let mut theta_prob = out.theta_logits;
         for row in theta_prob.chunks_mut(THETA_BINS) {
             let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -604,6 +620,31 @@ mod tests {
         let one = patches(1, net.config().patch.size);
         assert_paths_agree(&net, &one, 1e-4);
         assert_eq!(net.infer(&patches(0, 64)).expect("empty").len, 0);
+    }
+
+    #[test]
+    fn the_cpu_path_gives_the_same_outputs_on_any_number_of_threads() {
+        let net = TogNet::pretrained().expect("embedded weights");
+        let p = patches(5, net.config().patch.size);
+        let one = net.clone().with_threads(1).infer(&p).expect("1 thread");
+        for threads in [2, 3, 5, 8] {
+            let many = net
+                .clone()
+                .with_threads(threads)
+                .infer(&p)
+                .expect("threads");
+            // each patch's products are the same arithmetic whatever else is in its batch
+            for (a, b) in [
+                (&one.theta_prob, &many.theta_prob),
+                (&one.theta_residual, &many.theta_residual),
+                (&one.anchor_prob, &many.anchor_prob),
+                (&one.anchor_reg, &many.anchor_reg),
+            ] {
+                assert!(max_diff(a, b) <= 1e-6, "{threads} threads");
+            }
+            assert_eq!(many.len, 5);
+        }
+        assert_eq!(net.with_threads(0).threads(), 1);
     }
 
     #[test]
