@@ -134,12 +134,6 @@ impl PlacedBox {
             half: b.half_extents,
         }
     }
-
-    /// The camera-frame axis-aligned bounding box.
-    fn aabb(&self) -> (Point3<f64>, Point3<f64>) {
-        let reach = self.axes.abs() * self.half;
-        (self.center - reach, self.center + reach)
-    }
 }
 
 /// Whether an oriented box (centre offset `t` from an axis-aligned box's centre, unit
@@ -197,6 +191,8 @@ pub struct HeightMap {
     plane: Plane,
     e1: Vector3<f64>,
     e2: Vector3<f64>,
+    /// Camera frame → plane frame (rows e1, e2, normal).
+    to_plane: Matrix3<f64>,
     cell: f64,
     cells: CellMap<(i64, i64), f64>,
 }
@@ -214,6 +210,7 @@ impl HeightMap {
             plane,
             e1,
             e2,
+            to_plane: Matrix3::from_rows(&[e1.transpose(), e2.transpose(), n.transpose()]),
             cell,
             cells: CellMap::default(),
         };
@@ -249,10 +246,8 @@ impl HeightMap {
         axes: &Matrix3<f64>,
         half: &Vector3<f64>,
     ) -> bool {
-        let n = self.plane.normal.into_inner();
-        // the plane frame: e1, e2 along the plane, n up from it
-        let frame = Matrix3::from_rows(&[self.e1.transpose(), self.e2.transpose(), n.transpose()]);
-        let r = frame * axes;
+        // the box's axes in the plane frame: e1, e2 along the plane, the normal up from it
+        let r = self.to_plane * axes;
         let c = Vector3::new(
             center.coords.dot(&self.e1),
             center.coords.dot(&self.e2),
@@ -426,7 +421,7 @@ impl CollisionFilter {
         let rt: Matrix3<f64> = grasp.rotation.transpose();
         let t = grasp.point();
         let aabbs = [solid.left, solid.right, solid.palm, solid.approach, closing]
-            .map(|b| PlacedBox::new(&b, grasp).aabb());
+            .map(|b| b.camera_aabb(grasp));
         let (mut colliding, mut inner) = (0usize, 0usize);
         for (k, (lo, hi)) in aabbs.iter().enumerate() {
             let flow = self.scene.try_for_each_in_box(lo, hi, |_, p| {

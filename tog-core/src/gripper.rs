@@ -83,6 +83,14 @@ impl GripperBox {
             && d.z.abs() < self.half_extents.z
     }
 
+    /// The camera-frame axis-aligned bounding box `(min, max)` of this box placed by a
+    /// grasp's `rotation` and `translation`.
+    pub fn camera_aabb(&self, grasp: &crate::grasp::Grasp) -> (Point3<f64>, Point3<f64>) {
+        let centre = grasp.rotation * self.center.coords + grasp.translation;
+        let reach = grasp.rotation.abs() * self.half_extents;
+        (Point3::from(centre - reach), Point3::from(centre + reach))
+    }
+
     /// Volume, m³.
     pub fn volume(&self) -> f64 {
         8.0 * self.half_extents.x * self.half_extents.y * self.half_extents.z

@@ -179,20 +179,15 @@ fn fit_width_of(
     let rt = g.rotation.transpose();
     let t = g.point();
     // the points in the closing region's camera-frame bounding box, then in the region
-    let centre = g.rotation * closing.center.coords + g.translation;
-    let reach_cam = g.rotation.abs() * closing.half_extents;
+    let (lo, hi) = closing.camera_aabb(g);
     let (mut n, mut reach) = (0usize, 0.0f64);
-    points.for_each_in_box(
-        &Point3::from(centre - reach_cam),
-        &Point3::from(centre + reach_cam),
-        |_, p| {
-            let q = Point3::from(rt * (p - t));
-            if closing.contains(&q) {
-                n += 1;
-                reach = reach.max(q.y.abs());
-            }
-        },
-    );
+    points.for_each_in_box(&lo, &hi, |_, p| {
+        let q = Point3::from(rt * (p - t));
+        if closing.contains(&q) {
+            n += 1;
+            reach = reach.max(q.y.abs());
+        }
+    });
     let mut out = *g;
     if n >= min_points.max(1) {
         out.width = (2.0 * reach + margin).min(g.width);
