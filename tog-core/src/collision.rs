@@ -31,7 +31,7 @@ use crate::grasp::{Grasp, GraspSet};
 use crate::gripper::{GripperBox, GripperModel};
 use crate::images::DepthImage;
 use crate::plane::Plane;
-use crate::voxel::{CellMap, SpatialHash, in_box, voxel_downsample};
+use crate::voxel::{CellMap, SpatialHash, floor_i64, in_box, voxel_downsample};
 
 /// Parameters of the cloud collision filter.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -140,7 +140,7 @@ impl PlacedBox {
 /// axes as the columns of `r`, half extents `hb`) overlaps the axis-aligned box of half
 /// extents `ha`: the separating-axis test over the 15 candidate axes (Ericson,
 /// *Real-Time Collision Detection*, 4.4.1). Touching boxes do not overlap.
-fn obb_overlaps_aabb(
+pub(crate) fn obb_overlaps_aabb(
     t: &Vector3<f64>,
     r: &Matrix3<f64>,
     hb: &Vector3<f64>,
@@ -225,8 +225,8 @@ impl HeightMap {
 
     fn key(&self, p: &Point3<f64>) -> (i64, i64) {
         (
-            (p.coords.dot(&self.e1) / self.cell).floor() as i64,
-            (p.coords.dot(&self.e2) / self.cell).floor() as i64,
+            floor_i64(p.coords.dot(&self.e1) / self.cell),
+            floor_i64(p.coords.dot(&self.e2) / self.cell),
         )
     }
 
@@ -258,8 +258,7 @@ impl HeightMap {
         if low < 0.0 {
             return true;
         }
-        let span =
-            |lo: f64, hi: f64| (lo / self.cell).floor() as i64..=(hi / self.cell).floor() as i64;
+        let span = |lo: f64, hi: f64| floor_i64(lo / self.cell)..=floor_i64(hi / self.cell);
         let half_cell = self.cell / 2.0;
         for i in span(c.x - reach.x, c.x + reach.x) {
             for j in span(c.y - reach.y, c.y + reach.y) {

@@ -91,6 +91,26 @@ impl GripperBox {
         (Point3::from(centre - reach), Point3::from(centre + reach))
     }
 
+    /// Whether this box placed by `grasp` overlaps the camera-frame axis-aligned box
+    /// `[lo, hi]`, conservatively: boxes that touch, or miss by less than a nanometre,
+    /// count as overlapping (the separating-axis test over 15 axes).
+    pub fn overlaps_camera_aabb(
+        &self,
+        grasp: &crate::grasp::Grasp,
+        lo: &Point3<f64>,
+        hi: &Point3<f64>,
+    ) -> bool {
+        let centre = grasp.rotation * self.center.coords + grasp.translation;
+        let mid = (lo.coords + hi.coords) / 2.0;
+        let half = (hi - lo) / 2.0 + Vector3::repeat(1e-9);
+        crate::collision::obb_overlaps_aabb(
+            &(centre - mid),
+            &grasp.rotation,
+            &self.half_extents,
+            &half,
+        )
+    }
+
     /// Volume, m³.
     pub fn volume(&self) -> f64 {
         8.0 * self.half_extents.x * self.half_extents.y * self.half_extents.z

@@ -58,12 +58,26 @@ pub fn in_box(p: &Point3<f64>, lo: &Point3<f64>, hi: &Point3<f64>) -> bool {
     (0..3).all(|i| p[i] >= lo[i] && p[i] <= hi[i])
 }
 
+/// `x.floor() as i64`, without the call to libm's `floor` that x86-64's baseline
+/// instruction set (no SSE4.1 rounding) compiles `f64::floor` to: truncate, then step
+/// down where truncation went up. The same value for every `x`, NaN (0) and the
+/// infinities (saturated) included; the voxel keys are computed millions of times.
+#[inline]
+pub fn floor_i64(x: f64) -> i64 {
+    let t = x as i64;
+    if (t as f64) > x {
+        t.saturating_sub(1)
+    } else {
+        t
+    }
+}
+
 /// Index of the voxel of edge `size` metres holding `p` (floor of each coordinate / size).
 pub fn cell_of(p: &Point3<f64>, size: f64) -> (i64, i64, i64) {
     (
-        (p.x / size).floor() as i64,
-        (p.y / size).floor() as i64,
-        (p.z / size).floor() as i64,
+        floor_i64(p.x / size),
+        floor_i64(p.y / size),
+        floor_i64(p.z / size),
     )
 }
 
@@ -87,7 +101,7 @@ pub fn voxel_downsample_open3d(points: &[Point3<f64>], size: f64) -> Vec<Point3<
     let origin = min - nalgebra::Vector3::repeat(size * 0.5);
     downsample_with(points, |p| {
         let r = (p.coords - origin) / size;
-        (r.x.floor() as i64, r.y.floor() as i64, r.z.floor() as i64)
+        (floor_i64(r.x), floor_i64(r.y), floor_i64(r.z))
     })
 }
 
@@ -180,15 +194,35 @@ impl SpatialHash {
         &self,
         lo: &Point3<f64>,
         hi: &Point3<f64>,
+        f: impl FnMut(usize, &Point3<f64>) -> ControlFlow<B>,
+    ) -> ControlFlow<B> {
+        self.try_for_each_in_box_cells(lo, hi, |_, _| true, f)
+    }
+
+    /// [`Self::try_for_each_in_box`] over only the cells for which `keep(cell_min,
+    /// cell_max)` holds (a cell is the cube `[cell_min, cell_max)`): for a caller that
+    /// wants the points inside a smaller shape within the box (an oriented box, say) and
+    /// can tell a cell that holds none of them. `keep` must not drop a cell that holds a
+    /// point `f` would use; then the result is that of [`Self::try_for_each_in_box`]
+    /// with fewer points visited.
+    pub fn try_for_each_in_box_cells<B>(
+        &self,
+        lo: &Point3<f64>,
+        hi: &Point3<f64>,
+        keep: impl Fn(&Point3<f64>, &Point3<f64>) -> bool,
         mut f: impl FnMut(usize, &Point3<f64>) -> ControlFlow<B>,
     ) -> ControlFlow<B> {
         let (c0, c1) = (cell_of(lo, self.cell), cell_of(hi, self.cell));
+        let corner = |x: i64, y: i64, z: i64| Point3::new(x as f64, y as f64, z as f64) * self.cell;
         for x in c0.0..=c1.0 {
             for y in c0.1..=c1.1 {
                 for z in c0.2..=c1.2 {
                     let Some(ids) = self.cells.get(&(x, y, z)) else {
                         continue;
                     };
+                    if !keep(&corner(x, y, z), &corner(x + 1, y + 1, z + 1)) {
+                        continue;
+                    }
                     for &i in ids {
                         let p = &self.points[i as usize];
                         if in_box(p, lo, hi) {
@@ -234,6 +268,44 @@ impl SpatialHash {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floor_i64_is_floor_as_i64() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let edges = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.0,
+            -1.0,
+            -1.0 + 1e-16,
+            1.0 - 1e-16,
+            2.5e-300,
+            -2.5e-300,
+            4.5e15,
+            -4.5e15,
+            9.3e18,
+            -9.3e18,
+            1e300,
+            -1e300,
+            f64::MAX,
+            f64::MIN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            f64::EPSILON,
+            -f64::EPSILON,
+        ];
+        let random = (0..100_000).map(|i| {
+            let scale = [1e-3, 1.0, 1e3, 1e9][i % 4];
+            rng.random_range(-1.0..1.0) * scale
+        });
+        for x in edges.into_iter().chain(random) {
+            assert_eq!(floor_i64(x), x.floor() as i64, "{x:e}");
+        }
+    }
 
     #[test]
     fn downsample_averages_per_voxel() {

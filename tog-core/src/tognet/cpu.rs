@@ -8,29 +8,37 @@
 //! set-up dominates (about 5 GMAC/s). Here
 //! - every BatchNorm is folded into the convolution before it (`w·γ/√(σ²+ε)`, bias
 //!   `β − μ·γ/√(σ²+ε)`), so inference has no normalisation pass;
-//! - activations are channel-major, `[C, B·H·W]`, so a convolution is one im2col and
-//!   one matrix product with all `B·H·W` output positions of the batch as columns, and the
-//!   concatenation of the stem's modalities is an append (the products go through
-//!   nalgebra to `matrixmultiply`);
-//! - bias, residual and ReLU are applied in the same pass over the output.
+//! - activations are pixel-major, `[B·H·W, C]` (NHWC), so a convolution is one im2col
+//!   and one matrix product with all `B·H·W` output positions of the batch as rows, and
+//!   im2col copies, for every output pixel and kernel row, the kernel's whole run of
+//!   input pixels as one contiguous slice (`k·C` values), whatever the stride;
+//! - the products are faer's (`faer::linalg::matmul`, its own AVX2/AVX-512 kernels
+//!   chosen at run time), on one thread: the batch is split across threads instead;
+//! - the output starts as the bias (plus the residual) and the product is added to it,
+//!   so there is no separate bias pass, and ReLU is one pass over the result;
+//! - the stem's pointwise convolutions are computed per pixel straight into their
+//!   concatenated layout.
 //!
 //! Training stays in burn (autodiff); this path is chosen by [`super::TogNet::infer`]
 //! when the network lives on burn's CPU device.
 
-use nalgebra::{DMatrixView, DMatrixViewMut};
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
 
-/// A convolution with its BatchNorm folded in: `y = W · im2col(x) + b`.
+/// A convolution with its BatchNorm folded in: `y = im2col(x) · W + b`.
 #[derive(Clone, Debug)]
 pub(super) struct FoldedConv {
-    /// `[O, C·k·k]`, row-major, columns ordered `(c, ky, kx)` as PyTorch's weight.
-    pub w: Vec<f32>,
+    /// `[k·k·C, O]`, row-major: row `(ky·k + kx)·C + c` holds the weights of input
+    /// channel `c` at kernel tap `(ky, kx)` for every output channel (the order of a
+    /// pixel-major im2col row).
+    w: Vec<f32>,
     /// `[O]`.
-    pub b: Vec<f32>,
-    pub out_ch: usize,
-    pub in_ch: usize,
-    pub k: usize,
-    pub stride: usize,
-    pub pad: usize,
+    b: Vec<f32>,
+    out_ch: usize,
+    in_ch: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
 }
 
 /// A linear layer: `y = x · W + b` with `W` `[in, out]` row-major (burn's layout).
@@ -53,17 +61,29 @@ pub(super) struct FoldedBlock {
 /// The whole network, folded (see the [module docs](self)).
 #[derive(Clone, Debug)]
 pub(crate) struct CpuTogNet {
-    /// Stem branches in concatenation order (RGB, Z, XY), each with its patch channels.
-    pub(super) branches: Vec<(Vec<usize>, FoldedConv)>,
+    /// The stem's branches (RGB, Z, XY) as one pointwise convolution over all patch
+    /// channels ([`FoldedConv::pointwise_concat`]).
+    pub(super) stem: FoldedConv,
     pub(super) fuse: FoldedConv,
     pub(super) blocks: Vec<FoldedBlock>,
     pub(super) coarse: Dense,
     pub(super) angle: Dense,
-    /// `[THETA_BINS, e]`: `relu(theta_embed(one_hot(bin)))`, the same for every patch.
-    pub(super) theta_features: Vec<f32>,
     pub(super) theta_bins: usize,
-    pub(super) orientation: [Dense; 2],
-    pub(super) position: [Dense; 2],
+    pub(super) orientation: FineHead,
+    pub(super) position: FineHead,
+}
+
+/// A fine-stage head, `fc2(relu(fc1([h, e_t])))` for every patch feature `h` and θ bin
+/// `t`, with `fc1` split by its input: `fc1([h, e_t]) = W_h·h + (W_e·e_t + b)`. The bin
+/// half does not depend on the patch, so it is computed once here, and the patch half
+/// once per patch instead of once per (patch, bin).
+#[derive(Clone, Debug)]
+pub(super) struct FineHead {
+    /// `W_h` (`fc1`'s rows for `h`), no bias.
+    from_h: Dense,
+    /// `[T, d_out]`: `W_e·e_t + b` per bin.
+    from_bin: Vec<f32>,
+    fc2: Dense,
 }
 
 /// Raw outputs of `B` patches, row-major: θ logits `[B, T]`, θ residuals `[B, T]`, anchor
@@ -75,7 +95,7 @@ pub(crate) struct CpuOutputs {
     pub anchor_reg: Vec<f32>,
 }
 
-/// Channel-major activations `[C, B, H, W]`.
+/// Pixel-major activations `[B, H, W, C]`.
 struct Act {
     data: Vec<f32>,
     c: usize,
@@ -84,22 +104,102 @@ struct Act {
     w: usize,
 }
 
-/// `out = a · b` for row-major `a` `[m, k]`, `b` `[k, n]`, `out` `[m, n]`, through
-/// nalgebra's `gemm` (which hands dynamic f32 products to `matrixmultiply`). A row-major
-/// matrix is the column-major view of its transpose, so this computes
-/// `outᵀ = bᵀ · aᵀ` on column-major views of the same buffers.
-fn matmul(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], out: &mut [f32]) {
+/// `out += a · b` for row-major `a` `[m, k]`, `b` `[k, n]`, `out` `[m, n]`, by faer on
+/// this thread.
+fn matmul_add(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], out: &mut [f32]) {
     assert!(
         a.len() == m * k && b.len() == k * n && out.len() == m * n,
         "matmul operands match their shapes (an internal invariant of the folded net)"
     );
-    let at = DMatrixView::from_slice(a, k, m);
-    let bt = DMatrixView::from_slice(b, n, k);
-    let mut ot = DMatrixViewMut::from_slice(out, n, m);
-    ot.gemm(1.0, &bt, &at, 0.0);
+    matmul(
+        MatMut::from_row_major_slice_mut(out, m, n),
+        Accum::Add,
+        MatRef::from_row_major_slice(a, m, k),
+        MatRef::from_row_major_slice(b, k, n),
+        1.0,
+        Par::Seq,
+    );
+}
+
+/// `rows` copies of `bias` back to back: the start of an output the product is added to.
+fn bias_rows(bias: &[f32], rows: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows * bias.len());
+    for _ in 0..rows {
+        out.extend_from_slice(bias);
+    }
+    out
+}
+
+fn relu_in_place(v: &mut [f32]) {
+    v.iter_mut().for_each(|x| *x = x.max(0.0));
 }
 
 impl FoldedConv {
+    /// From PyTorch's weight layout `[O, C, k, k]` (row-major) and the bias `[O]`.
+    pub(super) fn new(
+        w: &[f32],
+        b: Vec<f32>,
+        (out_ch, in_ch, k): (usize, usize, usize),
+        stride: usize,
+        pad: usize,
+    ) -> Self {
+        assert!(
+            w.len() == out_ch * in_ch * k * k && b.len() == out_ch,
+            "a folded convolution's weight is [O, C, k, k] and its bias [O]"
+        );
+        let mut t = vec![0.0f32; w.len()];
+        for o in 0..out_ch {
+            for c in 0..in_ch {
+                for ky in 0..k {
+                    for kx in 0..k {
+                        t[((ky * k + kx) * in_ch + c) * out_ch + o] =
+                            w[((o * in_ch + c) * k + ky) * k + kx];
+                    }
+                }
+            }
+        }
+        Self {
+            w: t,
+            b,
+            out_ch,
+            in_ch,
+            k,
+            stride,
+            pad,
+        }
+    }
+
+    /// The stem's pointwise `branches` (each reading its own patch channels, in the
+    /// order listed) as one pointwise convolution over all `channels` patch channels,
+    /// whose outputs are the branches' side by side (their concatenation); a channel a
+    /// branch does not read has weight 0 in that branch's outputs.
+    pub(super) fn pointwise_concat(branches: &[(Vec<usize>, FoldedConv)], channels: usize) -> Self {
+        let out_ch: usize = branches.iter().map(|(_, c)| c.out_ch).sum();
+        let mut w = vec![0.0f32; channels * out_ch];
+        let mut b = Vec::with_capacity(out_ch);
+        for (chans, conv) in branches {
+            assert!(
+                conv.k == 1 && conv.stride == 1 && conv.pad == 0 && conv.in_ch == chans.len(),
+                "a stem branch is a pointwise convolution of its own channels"
+            );
+            let o0 = b.len();
+            for (ci, &ch) in chans.iter().enumerate() {
+                w[ch * out_ch + o0..][..conv.out_ch]
+                    .copy_from_slice(&conv.w[ci * conv.out_ch..][..conv.out_ch]);
+            }
+            b.extend_from_slice(&conv.b);
+        }
+        Self {
+            w,
+            b,
+            out_ch,
+            in_ch: channels,
+            k: 1,
+            stride: 1,
+            pad: 0,
+        }
+    }
+
     fn out_size(&self, h: usize) -> usize {
         (h + 2 * self.pad - self.k) / self.stride + 1
     }
@@ -117,25 +217,20 @@ impl FoldedConv {
             im2col = self.im2col(x, ho, wo);
             &im2col
         };
-        let mut out = vec![0.0f32; self.out_ch * n];
-        matmul(self.out_ch, n, kk, &self.w, cols, &mut out);
-        let res = residual.map(|r| {
-            debug_assert_eq!(r.data.len(), out.len());
-            &r.data
-        });
-        for (o, row) in out.chunks_mut(n).enumerate() {
-            let bias = self.b[o];
-            match res {
-                Some(r) => {
-                    for (v, s) in row.iter_mut().zip(&r[o * n..(o + 1) * n]) {
-                        *v += bias + s;
-                    }
+        let mut out = match residual {
+            Some(r) => {
+                debug_assert_eq!(r.data.len(), n * self.out_ch);
+                let mut out = Vec::with_capacity(r.data.len());
+                for row in r.data.chunks_exact(self.out_ch) {
+                    out.extend(row.iter().zip(&self.b).map(|(s, b)| s + b));
                 }
-                None => row.iter_mut().for_each(|v| *v += bias),
+                out
             }
-            if relu {
-                row.iter_mut().for_each(|v| *v = v.max(0.0));
-            }
+            None => bias_rows(&self.b, n),
+        };
+        matmul_add(n, self.out_ch, kk, cols, &self.w, &mut out);
+        if relu {
+            relu_in_place(&mut out);
         }
         Act {
             data: out,
@@ -146,42 +241,30 @@ impl FoldedConv {
         }
     }
 
-    /// `[C·k·k, B·Ho·Wo]`, zero outside the input.
+    /// `[B·Ho·Wo, k·k·C]`, zero outside the input. In the pixel-major layout the `k`
+    /// taps of one kernel row that fall inside the input are one contiguous run of
+    /// input pixels, copied as one slice.
     fn im2col(&self, x: &Act, ho: usize, wo: usize) -> Vec<f32> {
-        let (k, s, p) = (self.k, self.stride, self.pad);
-        let n = x.b * ho * wo;
-        let mut cols = vec![0.0f32; self.in_ch * k * k * n];
-        for c in 0..x.c {
-            for ky in 0..k {
-                for kx in 0..k {
-                    let row = ((c * k + ky) * k + kx) * n;
-                    // the output columns xo whose input column xo·s + kx − p is inside
-                    let first = p.saturating_sub(kx).div_ceil(s);
-                    let last = if x.w + p > kx {
-                        ((x.w + p - kx - 1) / s + 1).min(wo)
-                    } else {
-                        0
-                    };
-                    if first >= last {
-                        continue;
-                    }
-                    let ix0 = first * s + kx - p;
-                    for b in 0..x.b {
-                        let plane = &x.data[(c * x.b + b) * x.h * x.w..][..x.h * x.w];
-                        for y in 0..ho {
-                            let iy = (y * s + ky) as isize - p as isize;
-                            if iy < 0 || iy >= x.h as isize {
-                                continue;
+        let (k, s, p, c) = (self.k, self.stride, self.pad, x.c);
+        let mut cols = Vec::with_capacity(x.b * ho * wo * k * k * c);
+        let zeros = |cols: &mut Vec<f32>, taps: usize| cols.resize(cols.len() + taps * c, 0.0);
+        for b in 0..x.b {
+            for yo in 0..ho {
+                for xo in 0..wo {
+                    // the taps kx whose input column xo·s + kx − p is inside [0, W)
+                    let x0 = xo * s;
+                    let lo = p.saturating_sub(x0).min(k);
+                    let hi = (x.w + p).saturating_sub(x0).min(k);
+                    for ky in 0..k {
+                        let iy = (yo * s + ky).checked_sub(p).filter(|&iy| iy < x.h);
+                        match iy {
+                            Some(iy) if lo < hi => {
+                                zeros(&mut cols, lo);
+                                let start = ((b * x.h + iy) * x.w + x0 + lo - p) * c;
+                                cols.extend_from_slice(&x.data[start..start + (hi - lo) * c]);
+                                zeros(&mut cols, k - hi);
                             }
-                            let src = &plane[iy as usize * x.w..][..x.w];
-                            let dst = &mut cols[row + (b * ho + y) * wo..][first..last];
-                            if s == 1 {
-                                dst.copy_from_slice(&src[ix0..ix0 + dst.len()]);
-                            } else {
-                                for (d, v) in dst.iter_mut().zip(src[ix0..].iter().step_by(s)) {
-                                    *d = *v;
-                                }
-                            }
+                            _ => zeros(&mut cols, k),
                         }
                     }
                 }
@@ -191,18 +274,61 @@ impl FoldedConv {
     }
 }
 
+impl FineHead {
+    /// From `fc1` (input `[h, e]`, `h` of `d_h` values) and `fc2`, with
+    /// `bin_features` `[T, e]` the θ bins' embeddings `relu(theta_embed(one_hot(t)))`.
+    pub(super) fn new(fc1: &Dense, fc2: Dense, bin_features: &[f32], d_h: usize) -> Self {
+        let e = fc1.d_in - d_h;
+        let d = fc1.d_out;
+        assert!(
+            e > 0 && bin_features.len().is_multiple_of(e) && fc2.d_in == d,
+            "a fine head's fc1 reads [h, e] and its fc2 reads fc1's output"
+        );
+        let mut from_bin = Vec::with_capacity(bin_features.len() / e * d);
+        for bin in bin_features.chunks_exact(e) {
+            let mut row: Vec<f64> = fc1.b.iter().map(|&b| f64::from(b)).collect();
+            for (j, &v) in bin.iter().enumerate() {
+                let w = &fc1.w[(d_h + j) * d..][..d];
+                row.iter_mut()
+                    .zip(w)
+                    .for_each(|(r, &w)| *r += f64::from(w) * f64::from(v));
+            }
+            from_bin.extend(row.iter().map(|&r| r as f32));
+        }
+        Self {
+            from_h: Dense {
+                w: fc1.w[..d_h * d].to_vec(),
+                b: vec![0.0; d],
+                d_in: d_h,
+                d_out: d,
+            },
+            from_bin,
+            fc2,
+        }
+    }
+
+    /// `[B, d_h]` patch features → `[B·T, fc2.d_out]`, rows ordered (patch, bin).
+    fn forward(&self, h: &[f32], b: usize) -> Vec<f32> {
+        let hh = self.from_h.forward(h, b, false);
+        let d = self.from_h.d_out;
+        let bins = self.from_bin.len() / d;
+        let mut hidden = Vec::with_capacity(b * bins * d);
+        for patch in hh.chunks_exact(d) {
+            for bin in self.from_bin.chunks_exact(d) {
+                hidden.extend(patch.iter().zip(bin).map(|(x, y)| (x + y).max(0.0)));
+            }
+        }
+        self.fc2.forward(&hidden, b * bins, false)
+    }
+}
+
 impl Dense {
     /// `[rows, d_in]` → `[rows, d_out]`, then ReLU when `relu`.
     fn forward(&self, x: &[f32], rows: usize, relu: bool) -> Vec<f32> {
-        let mut out = vec![0.0f32; rows * self.d_out];
-        matmul(rows, self.d_out, self.d_in, x, &self.w, &mut out);
-        for row in out.chunks_mut(self.d_out) {
-            for (v, b) in row.iter_mut().zip(&self.b) {
-                *v += b;
-                if relu {
-                    *v = v.max(0.0);
-                }
-            }
+        let mut out = bias_rows(&self.b, rows);
+        matmul_add(rows, self.d_out, self.d_in, x, &self.w, &mut out);
+        if relu {
+            relu_in_place(&mut out);
         }
         out
     }
@@ -273,34 +399,25 @@ impl CpuTogNet {
             b * channels * plane,
             "the patch batch holds [B, C, S, S] values (checked by TogNet::infer)"
         );
-        // stem: one pointwise convolution per modality, concatenated along channels
-        let mut data = Vec::new();
-        let mut c_total = 0;
-        for (chans, conv) in &self.branches {
-            let mut x = Vec::with_capacity(chans.len() * b * plane);
-            for &ch in chans {
-                for bi in 0..b {
-                    x.extend_from_slice(&patches[(bi * channels + ch) * plane..][..plane]);
-                }
+        assert_eq!(
+            channels, self.stem.in_ch,
+            "the stem reads every patch channel"
+        );
+        // the patches pixel-major, [B·S·S, channels], then the stem's branches at once
+        let mut x = Vec::with_capacity(patches.len());
+        for patch in patches.chunks_exact(channels * plane) {
+            for px in 0..plane {
+                x.extend((0..channels).map(|ch| patch[ch * plane + px]));
             }
-            let x = Act {
-                data: x,
-                c: chans.len(),
-                b,
-                h: s,
-                w: s,
-            };
-            let y = conv.forward(&x, None, true);
-            c_total += y.c;
-            data.extend(y.data);
         }
-        let modalities = Act {
-            data,
-            c: c_total,
+        let x = Act {
+            data: x,
+            c: channels,
             b,
             h: s,
             w: s,
         };
+        let modalities = self.stem.forward(&x, None, true);
         let mut f = self.fuse.forward(&modalities, None, true);
         for block in &self.blocks {
             let y = block.conv1.forward(&f, None, true);
@@ -315,11 +432,14 @@ impl CpuTogNet {
         // global average pool → [B, C]
         let hw = f.h * f.w;
         let mut pooled = vec![0.0f32; b * f.c];
-        for c in 0..f.c {
-            for bi in 0..b {
-                let v = &f.data[(c * b + bi) * hw..][..hw];
-                pooled[bi * f.c + c] = v.iter().sum::<f32>() / hw as f32;
+        for (acc, patch) in pooled
+            .chunks_exact_mut(f.c)
+            .zip(f.data.chunks_exact(hw * f.c))
+        {
+            for px in patch.chunks_exact(f.c) {
+                acc.iter_mut().zip(px).for_each(|(a, v)| *a += v);
             }
+            acc.iter_mut().for_each(|a| *a /= hw as f32);
         }
         let h = self.coarse.forward(&pooled, b, true);
         let angle = self.angle.forward(&h, b, false);
@@ -330,21 +450,9 @@ impl CpuTogNet {
             theta_logits.extend_from_slice(&row[..t]);
             theta_residual.extend_from_slice(&row[t..]);
         }
-        // fine stage: [h, e_bin] for every (patch, θ bin)
-        let hd = self.coarse.d_out;
-        let ed = self.theta_features.len() / t;
-        let mut fine = Vec::with_capacity(b * t * (hd + ed));
-        for bi in 0..b {
-            for ti in 0..t {
-                fine.extend_from_slice(&h[bi * hd..][..hd]);
-                fine.extend_from_slice(&self.theta_features[ti * ed..][..ed]);
-            }
-        }
-        let rows = b * t;
-        let o = self.orientation[0].forward(&fine, rows, true);
-        let anchor_logits = self.orientation[1].forward(&o, rows, false);
-        let p = self.position[0].forward(&fine, rows, true);
-        let anchor_reg = self.position[1].forward(&p, rows, false);
+        // fine stage: both heads for every (patch, θ bin)
+        let anchor_logits = self.orientation.forward(&h, b);
+        let anchor_reg = self.position.forward(&h, b);
         CpuOutputs {
             theta_logits,
             theta_residual,

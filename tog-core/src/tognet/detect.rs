@@ -6,6 +6,8 @@
 //! around the target (optionally keeping each grasp's deepest free variant,
 //! [`TogNetDetectorConfig::push_deeper`], not in the paper), NMS, and the top N.
 
+use std::ops::ControlFlow;
+
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
@@ -19,7 +21,7 @@ use crate::detector::GraspDetector;
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::grasp::{Grasp, GraspSet};
-use crate::gripper::GripperModel;
+use crate::gripper::{GripperBox, GripperModel};
 use crate::nms::NmsParams;
 use crate::patch::crop_patches;
 use crate::plane::{PlaneParams, fit_dominant_plane};
@@ -164,8 +166,9 @@ pub fn fit_width(
         .collect()
 }
 
-/// Cell edge of the index [`fit_width`] queries, metres (about a closing region's size).
-const FIT_CELL: f64 = 0.03;
+/// Cell edge of the index [`fit_width`] queries, metres: smaller than a closing region,
+/// so the cells its tilted box misses are skipped whole.
+const FIT_CELL: f64 = 0.02;
 
 /// [`fit_width`] of one grasp.
 fn fit_width_of(
@@ -176,23 +179,42 @@ fn fit_width_of(
     min_points: usize,
 ) -> Grasp {
     let closing = gripper.boxes(g.width, g.depth).closing;
-    let rt = g.rotation.transpose();
-    let t = g.point();
-    // the points in the closing region's camera-frame bounding box, then in the region
-    let (lo, hi) = closing.camera_aabb(g);
     let (mut n, mut reach) = (0usize, 0.0f64);
-    points.for_each_in_box(&lo, &hi, |_, p| {
-        let q = Point3::from(rt * (p - t));
-        if closing.contains(&q) {
-            n += 1;
-            reach = reach.max(q.y.abs());
-        }
+    for_each_between_jaws(g, &closing, points, |q| {
+        n += 1;
+        reach = reach.max(q.y.abs());
     });
     let mut out = *g;
     if n >= min_points.max(1) {
         out.width = (2.0 * reach + margin).min(g.width);
     }
     out
+}
+
+/// Calls `f(q)` with the grasp-frame position `q` of every point of `points` inside
+/// `closing` placed by `g`, visiting only the index cells the placed box overlaps.
+fn for_each_between_jaws(
+    g: &Grasp,
+    closing: &GripperBox,
+    points: &SpatialHash,
+    mut f: impl FnMut(&Point3<f64>),
+) {
+    let rt = g.rotation.transpose();
+    let t = g.point();
+    let (lo, hi) = closing.camera_aabb(g);
+    // a cell the placed box does not reach holds no point it contains
+    let _ = points.try_for_each_in_box_cells::<()>(
+        &lo,
+        &hi,
+        |c0, c1| closing.overlaps_camera_aabb(g, c0, c1),
+        |_, p| {
+            let q = Point3::from(rt * (p - t));
+            if closing.contains(&q) {
+                f(&q);
+            }
+            ControlFlow::Continue(())
+        },
+    );
 }
 
 /// `g` moved `push`, then less in [`PUSH_STEP`] steps, down to `g` itself, along its
@@ -392,14 +414,15 @@ impl GraspDetector for TogNetDetector {
         if centres.is_empty() {
             return Ok(GraspSet::new());
         }
-        let patches = crop_patches(frame, &centres, &self.net.config().patch)?;
-        // the filter's scene is built on another thread while the network runs
+        // the filter's scene is built on another thread while the patches are cut and
+        // the network runs
         let (preds, filter) = std::thread::scope(|scope| {
             let (centres, context) = (&centres, self.config.context);
             let filter = self.config.collision.map(|params| {
                 scope.spawn(move || Self::collision_filter(frame, centres, params, context))
             });
-            let preds = self.net.infer(&patches);
+            let preds = crop_patches(frame, centres, &self.net.config().patch)
+                .and_then(|patches| self.net.infer(&patches));
             let filter = filter.map(|handle| {
                 handle
                     .join()
@@ -572,6 +595,82 @@ mod tests {
         assert_eq!(out.as_slice()[0].translation, Vector3::zeros());
         assert_eq!(out.as_slice()[0].depth, 0.02);
         assert_eq!(out.as_slice()[0].score, 1.0);
+    }
+
+    #[test]
+    fn fit_width_skips_only_cells_that_hold_no_closing_point() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        let gripper = GripperModel::robotiq_2f85();
+        // a dense noisy slab with a bump, like the visible side of an object
+        let points: Vec<Point3<f64>> = (0..20_000)
+            .map(|_| {
+                let (x, y) = (rng.random_range(-0.06..0.06), rng.random_range(-0.06..0.06));
+                let bump = if x * x + y * y < 0.03 * 0.03 {
+                    -0.02
+                } else {
+                    0.0
+                };
+                Point3::new(x, y, 0.5 + bump + rng.random_range(-0.004..0.004))
+            })
+            .collect();
+        let index = SpatialHash::new(points.clone(), FIT_CELL);
+        let (mut fitted, mut kept) = (0, 0);
+        for _ in 0..300 {
+            let unit = |rng: &mut rand_chacha::ChaCha8Rng| {
+                Vector3::new(
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                    rng.random_range(-1.0..1.0),
+                )
+            };
+            // some beside the slab or above it, where the jaws hold too few points
+            let centre = Point3::new(
+                rng.random_range(-0.12..0.12),
+                rng.random_range(-0.12..0.12),
+                rng.random_range(0.44..0.52),
+            );
+            let Some(g) = Grasp::from_axes(
+                &centre,
+                &unit(&mut rng),
+                &unit(&mut rng),
+                rng.random_range(0.01..0.085),
+                rng.random_range(0.0..0.04),
+                1.0,
+            ) else {
+                continue;
+            };
+            // every point, no index
+            let closing = gripper.boxes(g.width, g.depth).closing;
+            let inside: Vec<f64> = points
+                .iter()
+                .map(|p| Point3::from(g.rotation.transpose() * (p - g.point())))
+                .filter(|q| closing.contains(q))
+                .map(|q| q.y.abs())
+                .collect();
+            let want = if inside.len() >= 3 {
+                let reach = inside.iter().copied().fold(0.0, f64::max);
+                (2.0 * reach + 0.01).min(g.width)
+            } else {
+                g.width
+            };
+            let got = fit_width_of(&g, &index, &gripper, 0.01, 3);
+            assert_eq!(got.width, want, "{g:?}");
+            // the same points, not only the same farthest one
+            let mut seen = Vec::new();
+            for_each_between_jaws(&g, &closing, &index, |q| seen.push(q.y.abs()));
+            let mut all = inside.clone();
+            all.sort_by(f64::total_cmp);
+            seen.sort_by(f64::total_cmp);
+            assert_eq!(seen, all, "{g:?}");
+            if inside.len() >= 3 {
+                fitted += 1;
+            } else {
+                kept += 1;
+            }
+        }
+        // both outcomes were exercised
+        assert!(fitted > 50 && kept > 20, "fitted {fitted}, kept {kept}");
     }
 
     #[test]

@@ -27,7 +27,7 @@ use burn::prelude::{Device, Tensor, TensorData};
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
-use super::cpu::{CpuTogNet, Dense, FoldedBlock, FoldedConv};
+use super::cpu::{CpuTogNet, Dense, FineHead, FoldedBlock, FoldedConv};
 use super::dataset::NUM_ANCHORS;
 use super::representation::{MAX_OFFSET, OrientationAnchors, THETA_BINS};
 use crate::error::{Error, Result};
@@ -472,15 +472,7 @@ fn fold(conv: &Conv2d, bn: &BatchNorm) -> FoldedConv {
         let b0 = bias.as_ref().map_or(0.0, |b| f64::from(b[i]));
         bf[i] = (f64::from(beta[i]) + (b0 - f64::from(mean[i])) * scale) as f32;
     }
-    FoldedConv {
-        w: wf,
-        b: bf,
-        out_ch: o,
-        in_ch: c,
-        k,
-        stride: conv.stride[0],
-        pad: padding_of(conv),
-    }
+    FoldedConv::new(&wf, bf, (o, c, k), conv.stride[0], padding_of(conv))
 }
 
 fn dense(l: &Linear) -> Dense {
@@ -526,16 +518,19 @@ impl TogNetModel {
                 theta_features.push((embed.w[t * embed.d_out + j] + embed.b[j]).max(0.0));
             }
         }
+        let coarse = dense(&self.coarse);
+        let head = |fc1: &Linear, fc2: &Linear| {
+            FineHead::new(&dense(fc1), dense(fc2), &theta_features, coarse.d_out)
+        };
         CpuTogNet {
-            branches,
+            stem: FoldedConv::pointwise_concat(&branches, PATCH_CHANNELS),
             fuse: fold(&self.stem.fuse.conv, &self.stem.fuse.bn),
             blocks,
-            coarse: dense(&self.coarse),
             angle: dense(&self.angle),
-            theta_features,
             theta_bins: THETA_BINS,
-            orientation: [dense(&self.orientation.fc1), dense(&self.orientation.fc2)],
-            position: [dense(&self.position.fc1), dense(&self.position.fc2)],
+            orientation: head(&self.orientation.fc1, &self.orientation.fc2),
+            position: head(&self.position.fc1, &self.position.fc2),
+            coarse,
         }
     }
 }
