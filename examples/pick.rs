@@ -19,8 +19,9 @@
 //! Writes `out/pick/overlay.png` (the target and its grasps, the executed one thickest),
 //! `episode.mcap` (the observation, the grasps, the robot and objects moving over the
 //! pick, for Foxglove: see `tog_sim::record`) and `summary.json` (`{"seed","split","cue",
-//! "camera","target_id","target","detector","n_grasps","plan","outcome","target_lift_m",
-//! "held","ms":{…}}`), and prints it.
+//! "camera","target_id","target","detector","n_grasps","plan","rejections":[{"grasp",
+//! "class","reason"}],"outcome","target_lift_m","held","ms":{…}}`), and prints it; when
+//! no grasp could be planned it also prints why the planner turned each one down.
 
 mod common;
 
@@ -344,7 +345,15 @@ fn main() -> Result<()> {
         "detector": args.detector,
         "n_grasps": grasps.len(),
         "plan": format!("{:?}", plan.outcome),
-        "rejections": plan.rejections.len(),
+        "rejections": plan
+            .rejections
+            .iter()
+            .map(|r| serde_json::json!({
+                "grasp": r.grasp_index,
+                "class": r.reason.class(),
+                "reason": format!("{:?}", r.reason),
+            }))
+            .collect::<Vec<_>>(),
         "outcome": outcome,
         "target_lift_m": report.as_ref().map(|r| (r.target_lift * 1e4).round() / 1e4),
         "held": report.as_ref().map(|r| r.held.clone()),
@@ -376,6 +385,12 @@ fn main() -> Result<()> {
             None => "nothing to execute".into(),
         }
     );
+    // why the planner turned each grasp down, when none was planned
+    if executed.is_none() {
+        for r in &plan.rejections {
+            println!("  grasp {} rejected: {:?}", r.grasp_index, r.reason);
+        }
+    }
     println!(
         "wrote {}/{{overlay.png, episode.mcap, summary.json}}",
         args.out.display()

@@ -5,11 +5,22 @@
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Logs to stderr at `RUST_LOG` (default `warn`).
+///
+/// With `TOG_SPAN_TIMES=1`, every span the filter lets through also logs its busy and
+/// idle time when it closes: `RUST_LOG=tog_core::tognet=trace TOG_SPAN_TIMES=1` times
+/// TOGNet's detection phases (`target_cloud`, `filter_scene`, `crop`, `infer`,
+/// `free_nms`, and the whole `tognet_detect`).
 pub fn init_tracing() {
+    let spans = if std::env::var_os("TOG_SPAN_TIMES").is_some_and(|v| v != "0") {
+        tracing_subscriber::fmt::format::FmtSpan::CLOSE
+    } else {
+        tracing_subscriber::fmt::format::FmtSpan::NONE
+    };
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "warn".into()),
         )
+        .with_span_events(spans)
         .with_writer(std::io::stderr)
         .init();
 }

@@ -1,6 +1,8 @@
 //! Organised point clouds: one 3D point per valid depth pixel, with the pixel it came
 //! from, so image-space neighbourhoods (normals, region growing, masks) stay cheap.
 
+use std::sync::OnceLock;
+
 use nalgebra::{Matrix3, Point3, SymmetricEigen, Unit, Vector3};
 
 use crate::error::{Error, Result};
@@ -18,7 +20,10 @@ pub struct PointCloud {
     points: Vec<Point3<f64>>,
     colors: Vec<[u8; 3]>,
     pixels: Vec<(u32, u32)>,
-    lookup: Vec<u32>,
+    /// Pixel → point index ([`NO_POINT`] where none), built on the first
+    /// [`PointCloud::index_at`]: a detector that only reads the points does not pay for
+    /// a frame-sized table.
+    lookup: OnceLock<Vec<u32>>,
 }
 
 impl PointCloud {
@@ -48,7 +53,7 @@ impl PointCloud {
             points: Vec::new(),
             colors: Vec::new(),
             pixels: Vec::new(),
-            lookup: vec![NO_POINT; width as usize * height as usize],
+            lookup: OnceLock::new(),
         };
         for v in 0..height {
             for u in 0..width {
@@ -56,8 +61,6 @@ impl PointCloud {
                     continue;
                 }
                 if let Some(p) = frame.point_at(u, v) {
-                    cloud.lookup[v as usize * width as usize + u as usize] =
-                        cloud.points.len() as u32;
                     cloud.points.push(p);
                     cloud
                         .colors
@@ -99,7 +102,14 @@ impl PointCloud {
         if u >= self.width || v >= self.height {
             return None;
         }
-        let i = self.lookup[v as usize * self.width as usize + u as usize];
+        let lookup = self.lookup.get_or_init(|| {
+            let mut lookup = vec![NO_POINT; self.width as usize * self.height as usize];
+            for (i, &(pu, pv)) in self.pixels.iter().enumerate() {
+                lookup[pv as usize * self.width as usize + pu as usize] = i as u32;
+            }
+            lookup
+        });
+        let i = lookup[v as usize * self.width as usize + u as usize];
         (i != NO_POINT).then_some(i as usize)
     }
 

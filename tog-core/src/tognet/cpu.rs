@@ -17,7 +17,9 @@
 //! - the output starts as the bias (plus the residual) and the product is added to it,
 //!   so there is no separate bias pass, and ReLU is one pass over the result;
 //! - the stem's pointwise convolutions are computed per pixel straight into their
-//!   concatenated layout.
+//!   concatenated layout;
+//! - the im2col matrices and activations are buffers kept from earlier passes
+//!   ([`ScratchPool`]), not fresh allocations.
 //!
 //! Training stays in burn (autodiff); this path is chosen by [`super::TogNet::infer`]
 //! when the network lives on burn's CPU device.
@@ -71,6 +73,74 @@ pub(crate) struct CpuTogNet {
     pub(super) theta_bins: usize,
     pub(super) orientation: FineHead,
     pub(super) position: FineHead,
+    /// Buffers of earlier passes ([`Scratch`]), one set per pass that ran at once.
+    pub(super) scratch: ScratchPool,
+}
+
+/// The spare buffers of one forward pass: the im2col matrices and activations, a few
+/// MB each at batch 16, are taken from here and given back, so a pass after the first
+/// allocates nothing large. Fresh allocations of that size come from `mmap` and cost a
+/// page fault per 4 KiB on first touch; in a detection that was ~4-9 ms per target
+/// (bench_ap, seen split, default glibc against its mmap threshold raised).
+#[derive(Debug, Default)]
+pub(super) struct Scratch(Vec<Vec<f32>>);
+
+impl Scratch {
+    /// An empty buffer with room for `len` values: the smallest spare that holds them,
+    /// else the largest spare grown.
+    fn take(&mut self, len: usize) -> Vec<f32> {
+        let fit = (0..self.0.len())
+            .filter(|&i| self.0[i].capacity() >= len)
+            .min_by_key(|&i| self.0[i].capacity())
+            .or_else(|| (0..self.0.len()).max_by_key(|&i| self.0[i].capacity()));
+        let mut v = fit.map(|i| self.0.swap_remove(i)).unwrap_or_default();
+        v.clear();
+        v.reserve(len);
+        v
+    }
+
+    fn give(&mut self, v: Vec<f32>) {
+        self.0.push(v);
+    }
+}
+
+/// The [`Scratch`] sets of the passes that ran, for the next ones. A clone of the net
+/// starts with none.
+#[derive(Debug, Default)]
+pub(super) struct ScratchPool(std::sync::Mutex<Vec<Scratch>>);
+
+impl ScratchPool {
+    fn take(&self) -> Scratch {
+        self.0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .pop()
+            .unwrap_or_default()
+    }
+
+    /// Keeps `scratch` for a later pass, unless its buffers hold more than
+    /// [`Self::MAX_KEPT`] values (a pass over a batch far larger than a detection's):
+    /// those are freed rather than held for the net's lifetime.
+    fn give(&self, scratch: Scratch) {
+        if scratch.0.iter().map(Vec::capacity).sum::<usize>() > Self::MAX_KEPT {
+            return;
+        }
+        self.0
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .push(scratch);
+    }
+
+    /// 64 Mi values (256 MiB) per set: room for the full-resolution `rngnet` stem's
+    /// 5 × 5 im2col over 64 × 64 maps at a detection's batch; the shipped fast stem
+    /// needs far less.
+    const MAX_KEPT: usize = 64 << 20;
+}
+
+impl Clone for ScratchPool {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
 }
 
 /// A fine-stage head, `fc2(relu(fc1([h, e_t])))` for every patch feature `h` and θ bin
@@ -123,7 +193,12 @@ fn matmul_add(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], out: &mut [f32
 
 /// `rows` copies of `bias` back to back: the start of an output the product is added to.
 fn bias_rows(bias: &[f32], rows: usize) -> Vec<f32> {
-    let mut out = Vec::with_capacity(rows * bias.len());
+    bias_rows_into(bias, rows, Vec::with_capacity(rows * bias.len()))
+}
+
+/// [`bias_rows`] written into the empty buffer `out`.
+fn bias_rows_into(bias: &[f32], rows: usize, mut out: Vec<f32>) -> Vec<f32> {
+    debug_assert!(out.is_empty());
     for _ in 0..rows {
         out.extend_from_slice(bias);
     }
@@ -204,31 +279,33 @@ impl FoldedConv {
         (h + 2 * self.pad - self.k) / self.stride + 1
     }
 
-    /// The convolution of `x`, plus `residual` when given, then ReLU when `relu`.
-    fn forward(&self, x: &Act, residual: Option<&Act>, relu: bool) -> Act {
+    /// The convolution of `x`, plus `residual` when given, then ReLU when `relu`; its
+    /// buffers come from `scratch`.
+    fn forward(&self, x: &Act, residual: Option<&Act>, relu: bool, scratch: &mut Scratch) -> Act {
         debug_assert_eq!(x.c, self.in_ch);
         let (ho, wo) = (self.out_size(x.h), self.out_size(x.w));
         let n = x.b * ho * wo;
         let kk = self.in_ch * self.k * self.k;
-        let im2col;
+        let mut im2col = None;
         let cols: &[f32] = if self.k == 1 && self.stride == 1 && self.pad == 0 {
             &x.data
         } else {
-            im2col = self.im2col(x, ho, wo);
-            &im2col
+            im2col.insert(self.im2col(x, ho, wo, scratch.take(n * kk)))
         };
-        let mut out = match residual {
+        let mut out = scratch.take(n * self.out_ch);
+        match residual {
             Some(r) => {
                 debug_assert_eq!(r.data.len(), n * self.out_ch);
-                let mut out = Vec::with_capacity(r.data.len());
                 for row in r.data.chunks_exact(self.out_ch) {
                     out.extend(row.iter().zip(&self.b).map(|(s, b)| s + b));
                 }
-                out
             }
-            None => bias_rows(&self.b, n),
-        };
+            None => out = bias_rows_into(&self.b, n, out),
+        }
         matmul_add(n, self.out_ch, kk, cols, &self.w, &mut out);
+        if let Some(cols) = im2col {
+            scratch.give(cols);
+        }
         if relu {
             relu_in_place(&mut out);
         }
@@ -244,9 +321,10 @@ impl FoldedConv {
     /// `[B·Ho·Wo, k·k·C]`, zero outside the input. In the pixel-major layout the `k`
     /// taps of one kernel row that fall inside the input are one contiguous run of
     /// input pixels, copied as one slice.
-    fn im2col(&self, x: &Act, ho: usize, wo: usize) -> Vec<f32> {
+    /// Written into the empty buffer `cols`.
+    fn im2col(&self, x: &Act, ho: usize, wo: usize, mut cols: Vec<f32>) -> Vec<f32> {
         let (k, s, p, c) = (self.k, self.stride, self.pad, x.c);
-        let mut cols = Vec::with_capacity(x.b * ho * wo * k * k * c);
+        debug_assert!(cols.is_empty());
         let zeros = |cols: &mut Vec<f32>, taps: usize| cols.resize(cols.len() + taps * c, 0.0);
         for b in 0..x.b {
             for yo in 0..ho {
@@ -403,8 +481,9 @@ impl CpuTogNet {
             channels, self.stem.in_ch,
             "the stem reads every patch channel"
         );
+        let mut scratch = self.scratch.take();
         // the patches pixel-major, [B·S·S, channels], then the stem's branches at once
-        let mut x = Vec::with_capacity(patches.len());
+        let mut x = scratch.take(patches.len());
         for patch in patches.chunks_exact(channels * plane) {
             for px in 0..plane {
                 x.extend((0..channels).map(|ch| patch[ch * plane + px]));
@@ -417,17 +496,25 @@ impl CpuTogNet {
             h: s,
             w: s,
         };
-        let modalities = self.stem.forward(&x, None, true);
-        let mut f = self.fuse.forward(&modalities, None, true);
+        let modalities = self.stem.forward(&x, None, true, &mut scratch);
+        scratch.give(x.data);
+        let mut f = self.fuse.forward(&modalities, None, true, &mut scratch);
+        scratch.give(modalities.data);
         for block in &self.blocks {
-            let y = block.conv1.forward(&f, None, true);
+            let y = block.conv1.forward(&f, None, true, &mut scratch);
             let skip = block
                 .downsample
                 .as_ref()
-                .map(|d| d.forward(&f, None, false));
-            f = block
-                .conv2
-                .forward(&y, Some(skip.as_ref().unwrap_or(&f)), true);
+                .map(|d| d.forward(&f, None, false, &mut scratch));
+            let next =
+                block
+                    .conv2
+                    .forward(&y, Some(skip.as_ref().unwrap_or(&f)), true, &mut scratch);
+            scratch.give(y.data);
+            if let Some(skip) = skip {
+                scratch.give(skip.data);
+            }
+            scratch.give(std::mem::replace(&mut f, next).data);
         }
         // global average pool → [B, C]
         let hw = f.h * f.w;
@@ -441,6 +528,8 @@ impl CpuTogNet {
             }
             acc.iter_mut().for_each(|a| *a /= hw as f32);
         }
+        scratch.give(f.data);
+        self.scratch.give(scratch);
         let h = self.coarse.forward(&pooled, b, true);
         let angle = self.angle.forward(&h, b, false);
         let t = self.theta_bins;

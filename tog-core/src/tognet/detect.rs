@@ -260,6 +260,12 @@ fn free_nms(
     kept
 }
 
+/// `tracing` target of the collision filter's per-detection report (DEBUG): how many
+/// candidates were free, collided, were empty, reached below the support or into hidden
+/// space. `RUST_LOG=tognet_filter=debug` turns it on; it runs the filter's full check on
+/// every candidate once more.
+pub const FILTER_REPORT: &str = "tognet_filter";
+
 /// TOGNet as a grasp detector.
 #[derive(Debug, Clone)]
 pub struct TogNetDetector {
@@ -407,10 +413,12 @@ impl GraspDetector for TogNetDetector {
 
     #[tracing::instrument(name = "tognet_detect", skip_all, fields(mask_pixels = target.mask.count()))]
     fn detect(&self, frame: &RgbdFrame, target: &Target) -> Result<GraspSet> {
+        let span = tracing::trace_span!("target_cloud").entered();
         target.validate_for(frame)?;
         // the target's observed points, for the centres and for fit_width
         let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
         let centres = self.region_centres_from(target, cloud.points());
+        drop(span);
         if centres.is_empty() {
             return Ok(GraspSet::new());
         }
@@ -419,10 +427,16 @@ impl GraspDetector for TogNetDetector {
         let (preds, filter) = std::thread::scope(|scope| {
             let (centres, context) = (&centres, self.config.context);
             let filter = self.config.collision.map(|params| {
-                scope.spawn(move || Self::collision_filter(frame, centres, params, context))
+                scope.spawn(move || {
+                    let _span = tracing::trace_span!("filter_scene").entered();
+                    Self::collision_filter(frame, centres, params, context)
+                })
             });
-            let preds = crop_patches(frame, centres, &self.net.config().patch)
-                .and_then(|patches| self.net.infer(&patches));
+            let preds = tracing::trace_span!("crop")
+                .in_scope(|| crop_patches(frame, centres, &self.net.config().patch))
+                .and_then(|patches| {
+                    tracing::trace_span!("infer").in_scope(|| self.net.infer(&patches))
+                });
             let filter = filter.map(|handle| {
                 handle
                     .join()
@@ -460,7 +474,9 @@ impl GraspDetector for TogNetDetector {
         // free one (as the antipodal baselines do)
         if let Some(filter) = filter {
             let variants = |g: &Grasp| push_variants(*g, self.config.push_deeper).map(|v| fit(&v));
-            if tracing::enabled!(tracing::Level::DEBUG) {
+            // a second pass over every variant with the full report: its own target, so
+            // that tracing the phases' spans does not turn it on (and time it)
+            if tracing::enabled!(target: FILTER_REPORT, tracing::Level::DEBUG) {
                 let reports: Vec<_> = grasps
                     .iter()
                     .flat_map(variants)
@@ -470,6 +486,7 @@ impl GraspDetector for TogNetDetector {
                     reports.iter().filter(|r| f(r)).count()
                 };
                 tracing::debug!(
+                    target: FILTER_REPORT,
                     candidates = grasps.len(),
                     variants = reports.len(),
                     free = count(|r| r.is_free()),
@@ -483,6 +500,7 @@ impl GraspDetector for TogNetDetector {
             // the deepest free variant of each, through NMS; without a push a variant
             // has its candidate's pose (fit_width changes only the width)
             let candidates: Vec<Grasp> = grasps.iter().copied().collect();
+            let _span = tracing::trace_span!("free_nms").entered();
             grasps = free_nms(
                 &candidates,
                 &self.config.nms,

@@ -31,7 +31,9 @@ pub use centers::{CenterParams, Heatmap, graspable_heatmap, sample_centers};
 pub use representation::{LocalGrasp, OrientationAnchors, decode, encode};
 
 #[cfg(feature = "tognet")]
-pub use detect::{PUSH_STEP, TogNetDetector, TogNetDetectorConfig, decode_regions, fit_width};
+pub use detect::{
+    FILTER_REPORT, PUSH_STEP, TogNetDetector, TogNetDetectorConfig, decode_regions, fit_width,
+};
 #[cfg(feature = "tognet")]
 pub use net::{StemKind, TogNetConfig, TogNetModel, TogNetOutput};
 #[cfg(feature = "tognet")]

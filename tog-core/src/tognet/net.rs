@@ -27,7 +27,7 @@ use burn::prelude::{Device, Tensor, TensorData};
 use burn::tensor::activation::relu;
 use serde::{Deserialize, Serialize};
 
-use super::cpu::{CpuTogNet, Dense, FineHead, FoldedBlock, FoldedConv};
+use super::cpu::{CpuTogNet, Dense, FineHead, FoldedBlock, FoldedConv, ScratchPool};
 use super::dataset::NUM_ANCHORS;
 use super::representation::{MAX_OFFSET, OrientationAnchors, THETA_BINS};
 use crate::error::{Error, Result};
@@ -531,6 +531,7 @@ impl TogNetModel {
             orientation: head(&self.orientation.fc1, &self.orientation.fc2),
             position: head(&self.position.fc1, &self.position.fc2),
             coarse,
+            scratch: ScratchPool::default(),
         }
     }
 }

@@ -623,6 +623,40 @@ mod tests {
     }
 
     #[test]
+    fn passes_that_reuse_earlier_buffers_give_what_a_fresh_net_gives() {
+        let net = TogNet::pretrained().expect("embedded weights");
+        let size = net.config().patch.size;
+        let (big, small) = (patches(9, size), patches(2, size));
+        // a fresh clone starts with no spare buffers; `net` keeps its own between calls
+        let first = net.infer(&big).expect("first pass");
+        let _ = net
+            .infer(&small)
+            .expect("smaller batch in the same buffers");
+        let again = net.infer(&big).expect("the buffers grown back");
+        let fresh = net.clone().infer(&big).expect("fresh buffers");
+        let smaller_fresh = net.clone().infer(&small).expect("fresh buffers");
+        let smaller_again = net.infer(&small).expect("reused buffers");
+        for (a, b, c) in [
+            (&first.theta_prob, &again.theta_prob, &fresh.theta_prob),
+            (
+                &first.theta_residual,
+                &again.theta_residual,
+                &fresh.theta_residual,
+            ),
+            (&first.anchor_prob, &again.anchor_prob, &fresh.anchor_prob),
+            (&first.anchor_reg, &again.anchor_reg, &fresh.anchor_reg),
+            (
+                &smaller_fresh.anchor_reg,
+                &smaller_again.anchor_reg,
+                &smaller_fresh.anchor_reg,
+            ),
+        ] {
+            assert_eq!(a, b);
+            assert_eq!(a, c);
+        }
+    }
+
+    #[test]
     fn the_cpu_path_gives_the_same_outputs_on_any_number_of_threads() {
         let net = TogNet::pretrained().expect("embedded weights");
         let p = patches(5, net.config().patch.size);
