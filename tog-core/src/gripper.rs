@@ -18,6 +18,7 @@ use nalgebra::{Point3, Vector3};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::grasp::Grasp;
 
 /// Dimensions of a parallel-jaw gripper, metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -85,7 +86,7 @@ impl GripperBox {
 
     /// The camera-frame axis-aligned bounding box `(min, max)` of this box placed by a
     /// grasp's `rotation` and `translation`.
-    pub fn camera_aabb(&self, grasp: &crate::grasp::Grasp) -> (Point3<f64>, Point3<f64>) {
+    pub fn camera_aabb(&self, grasp: &Grasp) -> (Point3<f64>, Point3<f64>) {
         let centre = grasp.rotation * self.center.coords + grasp.translation;
         let reach = grasp.rotation.abs() * self.half_extents;
         (Point3::from(centre - reach), Point3::from(centre + reach))
@@ -94,12 +95,7 @@ impl GripperBox {
     /// Whether this box placed by `grasp` overlaps the camera-frame axis-aligned box
     /// `[lo, hi]`, conservatively: boxes that touch, or miss by less than a nanometre,
     /// count as overlapping (the separating-axis test over 15 axes).
-    pub fn overlaps_camera_aabb(
-        &self,
-        grasp: &crate::grasp::Grasp,
-        lo: &Point3<f64>,
-        hi: &Point3<f64>,
-    ) -> bool {
+    pub fn overlaps_camera_aabb(&self, grasp: &Grasp, lo: &Point3<f64>, hi: &Point3<f64>) -> bool {
         let centre = grasp.rotation * self.center.coords + grasp.translation;
         let mid = (lo.coords + hi.coords) / 2.0;
         let half = (hi - lo) / 2.0 + Vector3::repeat(1e-9);

@@ -191,18 +191,12 @@ fn matmul_add(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], out: &mut [f32
     );
 }
 
-/// `rows` copies of `bias` back to back: the start of an output the product is added to.
-fn bias_rows(bias: &[f32], rows: usize) -> Vec<f32> {
-    bias_rows_into(bias, rows, Vec::with_capacity(rows * bias.len()))
-}
-
-/// [`bias_rows`] written into the empty buffer `out`.
-fn bias_rows_into(bias: &[f32], rows: usize, mut out: Vec<f32>) -> Vec<f32> {
-    debug_assert!(out.is_empty());
+/// Appends `rows` copies of `bias` to `out`: the start of an output the product is
+/// added to.
+fn push_bias_rows(bias: &[f32], rows: usize, out: &mut Vec<f32>) {
     for _ in 0..rows {
         out.extend_from_slice(bias);
     }
-    out
 }
 
 fn relu_in_place(v: &mut [f32]) {
@@ -300,7 +294,7 @@ impl FoldedConv {
                     out.extend(row.iter().zip(&self.b).map(|(s, b)| s + b));
                 }
             }
-            None => out = bias_rows_into(&self.b, n, out),
+            None => push_bias_rows(&self.b, n, &mut out),
         }
         matmul_add(n, self.out_ch, kk, cols, &self.w, &mut out);
         if let Some(cols) = im2col {
@@ -318,10 +312,9 @@ impl FoldedConv {
         }
     }
 
-    /// `[B·Ho·Wo, k·k·C]`, zero outside the input. In the pixel-major layout the `k`
-    /// taps of one kernel row that fall inside the input are one contiguous run of
-    /// input pixels, copied as one slice.
-    /// Written into the empty buffer `cols`.
+    /// `[B·Ho·Wo, k·k·C]`, zero outside the input, written into the empty buffer
+    /// `cols`. In the pixel-major layout the `k` taps of one kernel row that fall inside
+    /// the input are one contiguous run of input pixels, copied as one slice.
     fn im2col(&self, x: &Act, ho: usize, wo: usize, mut cols: Vec<f32>) -> Vec<f32> {
         let (k, s, p, c) = (self.k, self.stride, self.pad, x.c);
         debug_assert!(cols.is_empty());
@@ -403,7 +396,8 @@ impl FineHead {
 impl Dense {
     /// `[rows, d_in]` → `[rows, d_out]`, then ReLU when `relu`.
     fn forward(&self, x: &[f32], rows: usize, relu: bool) -> Vec<f32> {
-        let mut out = bias_rows(&self.b, rows);
+        let mut out = Vec::with_capacity(rows * self.d_out);
+        push_bias_rows(&self.b, rows, &mut out);
         matmul_add(rows, self.d_out, self.d_in, x, &self.w, &mut out);
         if relu {
             relu_in_place(&mut out);
