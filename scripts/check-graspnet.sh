@@ -67,8 +67,33 @@ echo "== (i) Rust reader on the Python-written replica" >&2
 "$py" scripts/graspnet/check.py --root "$T/replica" --dump "$dump" --split test_seen \
   --scenes 100 --anns 0,1 --expected "$T/replica/expected.json"
 
+# Runs "$@" in the background, its output to $T/$name.log; `finish` waits for every job
+# started so and prints their logs in order, failing if any of them failed.
+jobs_started=()
+start() {
+  local name=$1
+  shift
+  ("$@") >"$T/$name.log" 2>&1 &
+  jobs_started+=("$name:$!")
+}
+finish() {
+  local failed=0 job
+  for job in "${jobs_started[@]}"; do
+    wait "${job#*:}" || { failed=1; echo "check-graspnet.sh: ${job%%:*} failed" >&2; }
+    cat "$T/${job%%:*}.log"
+  done
+  jobs_started=()
+  return "$failed"
+}
+
 echo "== (ii) graspnetAPI and the Rust reader on the Rust-written dataset" >&2
-"$bin/make_dataset" --out "$T/ours" --scenes-per-split 2 --views 4 --seed 3
+# only the scenes the checks read (100, 101, 130, 160), by two writers at once: a scene
+# depends on the seed and its id only, and writers share a root as --shard's do
+start make-seen "$bin/make_dataset" --out "$T/ours" --splits test_seen \
+  --scenes-per-split 2 --views 4 --seed 3
+start make-similar-novel "$bin/make_dataset" --out "$T/ours" --splits test_similar,test_novel \
+  --scenes-per-split 1 --views 4 --seed 3
+finish
 "$py" scripts/graspnet/check.py --root "$T/ours" --dump "$dump" --split test_seen \
   --scenes 100,101 --anns 0,1,2,3
 "$py" scripts/graspnet/check.py --root "$T/ours" --dump "$dump" --split custom \
@@ -77,12 +102,24 @@ echo "== (ii) graspnetAPI and the Rust reader on the Rust-written dataset" >&2
 echo "== (iii) the evaluator: graspnetAPI's eval_grasp and TOG's on the same grasp dumps" >&2
 # one scene per test split (100, 130, 160), 4 views each; scene-level APs must agree within
 # 0.5 points per split, and the target-oriented APs must order as the sanity checks demand
-for det in oracle random target-antipodal scene-antipodal; do
+check_detector() {
+  local det=$1
   "$bin/bench_ap" --data "$T/ours" --detector "$det" --split all --max-scenes 1 \
-    --dump "$T/dump-$det" --per-image "$T/ap-$det.jsonl" --json | tee "$T/table-$det.txt"
-  grep '"split":"mean"' "$T/table-$det.txt" >> "$T/summary.jsonl"
+    --dump "$T/dump-$det" --per-image "$T/ap-$det.jsonl" --json | tee "$T/table-$det.txt" \
+    || return 1
   "$py" scripts/graspnet/eval_check.py --root "$T/ours" --dump "$T/dump-$det" \
-    --per-image "$T/ap-$det.jsonl" --tol 0.5
+    --per-image "$T/ap-$det.jsonl" --tol 0.5 || return 1
+}
+check_others() {
+  local det
+  for det in oracle random target-antipodal; do check_detector "$det" || return 1; done
+}
+# two streams on two cores: scene-antipodal (the slowest) beside the other three
+start scene-antipodal check_detector scene-antipodal
+start others check_others
+finish
+for det in oracle random target-antipodal scene-antipodal; do
+  grep '"split":"mean"' "$T/table-$det.txt" >> "$T/summary.jsonl"
 done
 "$py" - "$T/summary.jsonl" <<'EOF'
 import json, sys
