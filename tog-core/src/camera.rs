@@ -168,14 +168,19 @@ impl CameraIntrinsics {
 
     /// The integer pixel a continuous coordinate falls in, if it is inside the image.
     pub fn pixel(&self, u: f64, v: f64) -> Option<(u32, u32)> {
-        if !(u.is_finite() && v.is_finite()) {
-            return None;
-        }
-        let (ur, vr) = (u.round(), v.round());
-        if ur < 0.0 || vr < 0.0 || ur >= f64::from(self.width) || vr >= f64::from(self.height) {
-            return None;
-        }
-        Some((ur as u32, vr as u32))
+        Some((self.column(u)?, self.row(v)?))
+    }
+
+    /// The integer column a continuous `u` falls in, if it is inside the image: the
+    /// column part of [`CameraIntrinsics::pixel`], for loops that walk a grid of pixels.
+    pub fn column(&self, u: f64) -> Option<u32> {
+        nearest_index(u, self.width)
+    }
+
+    /// The integer row a continuous `v` falls in, if it is inside the image (see
+    /// [`CameraIntrinsics::column`]).
+    pub fn row(&self, v: f64) -> Option<u32> {
+        nearest_index(v, self.height)
     }
 
     /// Like [`CameraIntrinsics::pixel`], with an error that names the image size.
@@ -192,6 +197,12 @@ impl CameraIntrinsics {
     pub fn metres_to_pixels(&self, metres: f64, z: f64) -> f64 {
         metres * self.fx / z
     }
+}
+
+/// `x` rounded to the nearest index of `0..n`, if it is finite and falls inside.
+fn nearest_index(x: f64, n: u32) -> Option<u32> {
+    let r = x.round();
+    (x.is_finite() && r >= 0.0 && r < f64::from(n)).then_some(r as u32)
 }
 
 #[cfg(test)]
@@ -233,6 +244,13 @@ mod tests {
         assert_eq!(k.pixel(639.6, 10.0), None);
         assert_eq!(k.pixel(-0.6, 10.0), None);
         assert_eq!(k.pixel(f64::NAN, 10.0), None);
+        assert_eq!(k.pixel(10.0, f64::INFINITY), None);
+        assert_eq!(k.pixel(-0.4, 479.6), None);
+        assert_eq!((k.column(-0.4), k.row(479.6)), (Some(0), None));
+        assert_eq!(
+            (k.column(639.6), k.row(-0.4), k.row(-0.5)),
+            (None, Some(0), None)
+        );
         assert!(matches!(
             k.checked_pixel(700.0, 10.0),
             Err(Error::PixelOutOfBounds { width: 640, .. })

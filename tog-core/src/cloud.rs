@@ -29,7 +29,11 @@ pub struct PointCloud {
 impl PointCloud {
     /// Every pixel with a depth reading.
     pub fn from_frame(frame: &RgbdFrame) -> Self {
-        Self::build(frame, |_, _| true)
+        let (width, height) = frame.size();
+        Self::build(
+            frame,
+            (0..height).flat_map(|v| (0..width).map(move |u| (u, v))),
+        )
     }
 
     /// The pixels with a depth reading that the mask selects. The mask must have the
@@ -42,10 +46,11 @@ impl PointCloud {
                 got: mask.size(),
             });
         }
-        Ok(Self::build(frame, |u, v| mask.get(u, v)))
+        Ok(Self::build(frame, mask.pixels()))
     }
 
-    fn build(frame: &RgbdFrame, keep: impl Fn(u32, u32) -> bool) -> Self {
+    /// The points of `pixels` (row-major, so that the points are too) that have depth.
+    fn build(frame: &RgbdFrame, pixels: impl Iterator<Item = (u32, u32)>) -> Self {
         let (width, height) = frame.size();
         let mut cloud = Self {
             width,
@@ -55,18 +60,13 @@ impl PointCloud {
             pixels: Vec::new(),
             lookup: OnceLock::new(),
         };
-        for v in 0..height {
-            for u in 0..width {
-                if !keep(u, v) {
-                    continue;
-                }
-                if let Some(p) = frame.point_at(u, v) {
-                    cloud.points.push(p);
-                    cloud
-                        .colors
-                        .push(frame.rgb().get(u, v).expect("pixel inside the frame"));
-                    cloud.pixels.push((u, v));
-                }
+        for (u, v) in pixels {
+            if let Some(p) = frame.point_at(u, v) {
+                cloud.points.push(p);
+                cloud
+                    .colors
+                    .push(frame.rgb().get(u, v).expect("pixel inside the frame"));
+                cloud.pixels.push((u, v));
             }
         }
         cloud

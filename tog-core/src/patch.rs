@@ -102,11 +102,16 @@ pub fn crop_patches(
         })?;
         let side_u = params.window * k.fx / c.z;
         let side_v = params.window * k.fy / c.z;
+        // the sampled image columns, the same for every row of the patch
+        let columns: Vec<Option<u32>> = (0..s)
+            .map(|j| k.column(uv.x + ((j as f64 + 0.5) / s as f64 - 0.5) * side_u))
+            .collect();
         for i in 0..s {
-            let v = uv.y + ((i as f64 + 0.5) / s as f64 - 0.5) * side_v;
-            for j in 0..s {
-                let u = uv.x + ((j as f64 + 0.5) / s as f64 - 0.5) * side_u;
-                let Some((pu, pv)) = k.pixel(u, v) else {
+            let Some(pv) = k.row(uv.y + ((i as f64 + 0.5) / s as f64 - 0.5) * side_v) else {
+                continue;
+            };
+            for (j, pu) in columns.iter().enumerate() {
+                let Some(pu) = *pu else {
                     continue;
                 };
                 let rgb = frame.rgb().get(pu, pv).expect("pixel inside the frame");

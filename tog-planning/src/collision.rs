@@ -16,6 +16,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::query::{ClosestPoints, closest_points, contact};
 use parry3d_f64::shape::{Ball, Capsule, Cuboid, Cylinder, SharedShape};
 use tog_core::geometry::{from_parry_point, to_parry_pose, to_parry_vector};
+use tog_core::voxel::{cell_of, floor_i64};
 use tog_core::{Error, Result};
 
 use crate::planner::{BoxObstacle, PlanningScene};
@@ -333,11 +334,8 @@ impl VoxelCloud {
             ));
         }
         let key = |p: &Point3<f64>, s: f64| {
-            [
-                (p.x / s).floor() as i64,
-                (p.y / s).floor() as i64,
-                (p.z / s).floor() as i64,
-            ]
+            let (x, y, z) = cell_of(p, s);
+            [x, y, z]
         };
         // each voxel's ball sits at the mean of its points: on the observed surface, where
         // the voxel's centre may lie up to half a diagonal off it (a 1 cm grid moves
@@ -399,9 +397,9 @@ impl VoxelCloud {
         let lo = (centre.coords - Vector3::repeat(radius)) / self.cell;
         let hi = (centre.coords + Vector3::repeat(radius)) / self.cell;
         let mut out = Vec::new();
-        for x in lo.x.floor() as i64..=hi.x.floor() as i64 {
-            for y in lo.y.floor() as i64..=hi.y.floor() as i64 {
-                for z in lo.z.floor() as i64..=hi.z.floor() as i64 {
+        for x in floor_i64(lo.x)..=floor_i64(hi.x) {
+            for y in floor_i64(lo.y)..=floor_i64(hi.y) {
+                for z in floor_i64(lo.z)..=floor_i64(hi.z) {
                     if let Some(ids) = self.cells.get(&[x, y, z]) {
                         out.extend(
                             ids.iter()
@@ -548,11 +546,8 @@ impl Obstacles {
             // target points hashed in cells of the dilation: a point's neighbours within
             // it are in the 27 cells around its own
             let cell = |p: &Point3<f64>| {
-                [
-                    (p.x / dilation).floor() as i64,
-                    (p.y / dilation).floor() as i64,
-                    (p.z / dilation).floor() as i64,
-                ]
+                let (x, y, z) = cell_of(p, dilation);
+                [x, y, z]
             };
             let mut grid: HashMap<[i64; 3], Vec<Point3<f64>>> = HashMap::new();
             for &i in &scene.target_points {
