@@ -19,6 +19,10 @@
 //! concatenate; `--overlays DIR` draws each image's evaluated target grasps (green:
 //! closure at μ ≤ 0.4, yellow: at a higher μ, red: failed). With `--json` the last lines are one JSON object per split:
 //! `{"detector","split","ap","ap_04","ap_08","scene_ap","images","ms_per_target"}`.
+//!
+//! `--split train --first-scene A --max-scenes N` scores training-split scenes held out
+//! of training instead (a validation set, so that detector settings such as TOGNet's
+//! `--regions` / `--per-region` are chosen without looking at the test scenes).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -64,9 +68,22 @@ struct Args {
     /// cuda / cuda:N.
     #[arg(long, default_value = "flex")]
     device: String,
-    /// seen, similar, novel or all.
+    /// seen, similar, novel or all (the test splits), or train: held-out training-split
+    /// scenes as a validation set, so settings are chosen without the test scenes.
     #[arg(long, default_value = "all")]
     split: String,
+    /// Only scenes with this id or above (with `--max-scenes`, a window of a split).
+    #[arg(long, default_value_t = 0)]
+    first_scene: u32,
+    /// TOGNet: region centres per target (the paper's K; default the detector's).
+    #[arg(long)]
+    regions: Option<usize>,
+    /// TOGNet: grasps decoded per region (default the detector's).
+    #[arg(long)]
+    per_region: Option<usize>,
+    /// TOGNet: `TogNetDetectorConfig::push_deeper`, metres (default the detector's).
+    #[arg(long)]
+    push_deeper: Option<f64>,
     /// Write the scored grasps in graspnetAPI's dump layout under this folder.
     #[arg(long)]
     dump: Option<PathBuf>,
@@ -102,7 +119,8 @@ fn splits_of(name: &str) -> Result<Vec<SceneSplit>> {
             SceneSplit::TestSimilar,
             SceneSplit::TestNovel,
         ],
-        other => bail!("--split must be seen, similar, novel or all, got `{other}`"),
+        "train" => vec![SceneSplit::Train],
+        other => bail!("--split must be seen, similar, novel, all or train, got `{other}`"),
     })
 }
 
@@ -150,7 +168,7 @@ fn main() -> Result<()> {
         let ids: Vec<u32> = present
             .iter()
             .copied()
-            .filter(|id| split.scene_ids().contains(id))
+            .filter(|id| split.scene_ids().contains(id) && *id >= args.first_scene)
             .take(args.max_scenes.unwrap_or(usize::MAX))
             .collect();
         if ids.is_empty() {
@@ -192,7 +210,17 @@ fn main() -> Result<()> {
                 None => TogNet::pretrained()?,
             };
             let net = net.to_device(device_from_name(&args.device)?);
-            Some(TogNetDetector::new(net, TogNetDetectorConfig::default())?)
+            let mut config = TogNetDetectorConfig::default();
+            if let Some(k) = args.regions {
+                config.num_regions = k;
+            }
+            if let Some(n) = args.per_region {
+                config.per_region = n;
+            }
+            if let Some(d) = args.push_deeper {
+                config.push_deeper = d;
+            }
+            Some(TogNetDetector::new(net, config)?)
         } else {
             None
         },
@@ -289,6 +317,15 @@ fn main() -> Result<()> {
             r.scene.add(&scene_table);
             r.detect_s += detect_s;
             if let Some(w) = per_image.as_mut() {
+                // the evaluated target grasps (graspnetAPI's NMS, top 10) in force
+                // closure at friction μ
+                let closed = |mu: f64| {
+                    target_result
+                        .quality
+                        .iter()
+                        .filter(|&&q| q > 0.0 && q <= mu)
+                        .count()
+                };
                 let mean = |t: &[[f64; 6]]| {
                     100.0 * t.iter().flatten().sum::<f64>() / (t.len() * 6).max(1) as f64
                 };
@@ -302,6 +339,9 @@ fn main() -> Result<()> {
                         "ann": t.ann,
                         "obj_id": t.obj_id,
                         "grasps": grasps.len(),
+                        "evaluated": target_result.grasps.len(),
+                        "closed_04": closed(0.4),
+                        "closed_08": closed(0.8),
                         "target_ap": mean(&target_table),
                         "scene_ap": mean(&scene_table),
                         "ms": 1000.0 * detect_s,

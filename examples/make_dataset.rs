@@ -12,7 +12,11 @@
 //! test_novel 160–189): the first `--scenes-per-split` ids of each split asked for.
 //! `--shard i/n` writes every n-th of those scenes starting at the i-th; shards of the
 //! same seed write identical bytes for shared files (models, labels), so they can run as
-//! an array job into one root. At the end it prints the throughput (frames/s rendered,
+//! an array job into one root. `--first-scene A` skips the ids below A, so a later run
+//! adds scenes to a root (`--scenes-per-split 100 --first-scene 60` writes train scenes
+//! 60-99); with `--reuse-labels` it reads the grasp labels of the models already there
+//! instead of annotating them again (each process otherwise annotates every model it
+//! meets once, ~35 s a model here). At the end it prints the throughput (frames/s rendered,
 //! objects/min annotated, scenes/min end to end), the size per scene and the peak RSS,
 //! and with `--json` a JSON line of the same.
 
@@ -58,6 +62,14 @@ struct Args {
     /// (graspnetAPI's `GraspNet(root, split=...)` opens every scene of the split).
     #[arg(long)]
     no_split_stubs: bool,
+    /// Only scenes with this id or above (with `--scenes-per-split`, a window of each
+    /// split: `--scenes-per-split 100 --first-scene 60` adds train scenes 60-99).
+    #[arg(long, default_value_t = 0)]
+    first_scene: u32,
+    /// Read the grasp labels of models already under `--out` instead of annotating them
+    /// again (only for a root written with the same `--point-spacing`).
+    #[arg(long)]
+    reuse_labels: bool,
     /// Print a JSON summary as the last line.
     #[arg(long)]
     json: bool,
@@ -86,13 +98,25 @@ fn main() -> Result<()> {
     if args.small {
         params.intrinsics = params.intrinsics.scaled(640, 360)?;
     }
-    let scene_ids: Vec<u32> = splits
+    let window: Vec<u32> = splits
         .iter()
         .flat_map(|s| {
             let r = s.scene_ids();
             r.clone()
                 .take(args.scenes_per_split.min(r.len() as u32) as usize)
         })
+        .filter(|&id| id >= args.first_scene)
+        .collect();
+    if window.is_empty() {
+        bail!(
+            "no scene to write: the first {} scenes of {} have no id >= --first-scene {}",
+            args.scenes_per_split,
+            args.splits,
+            args.first_scene
+        );
+    }
+    let scene_ids: Vec<u32> = window
+        .into_iter()
         .enumerate()
         .filter(|(k, _)| *k as u32 % args.shard.1 == args.shard.0)
         .map(|(_, id)| id)
@@ -114,7 +138,8 @@ fn main() -> Result<()> {
     }
     let (width, height) = (params.intrinsics.width, params.intrinsics.height);
     let writer = DatasetWriter::new(&args.out, args.seed, params)
-        .with_context(|| format!("cannot write into {}", args.out.display()))?;
+        .with_context(|| format!("cannot write into {}", args.out.display()))?
+        .reuse_existing_labels(args.reuse_labels);
     if !args.no_split_stubs {
         for s in &splits {
             writer.write_split_stubs(*s)?;

@@ -117,6 +117,7 @@ pub struct DatasetWriter {
     seed: u64,
     params: DatasetParams,
     written_models: Mutex<HashSet<u16>>,
+    reuse_labels: bool,
 }
 
 impl DatasetWriter {
@@ -142,7 +143,18 @@ impl DatasetWriter {
             seed,
             params,
             written_models: Mutex::new(HashSet::new()),
+            reuse_labels: false,
         })
+    }
+
+    /// With `true`, a model whose labels (`grasp_label/%03d_labels.npz`) and model files
+    /// are already under the root is read back instead of annotated again, e.g. when a
+    /// later run adds scenes to a root, or shards started one after the other share
+    /// one. The files are not checked against this writer's annotation parameters: use
+    /// it only on a root written with the same ones (the same `--point-spacing`).
+    pub fn reuse_existing_labels(mut self, reuse: bool) -> Self {
+        self.reuse_labels = reuse;
+        self
     }
 
     /// The dataset root.
@@ -190,8 +202,19 @@ impl DatasetWriter {
             .lock()
             .map_err(|_| Error::invalid_argument("writer", "a writer thread panicked"))?
             .contains(&model_id);
-        if done {
-            return Ok((GraspLabels::read(&path)?, false));
+        let reusable = self.reuse_labels
+            && path.is_file()
+            && self
+                .root
+                .join("models")
+                .join(format!("{model_id:03}"))
+                .is_dir();
+        if done || reusable {
+            let labels = GraspLabels::read(&path)?;
+            if let Ok(mut set) = self.written_models.lock() {
+                set.insert(model_id);
+            }
+            return Ok((labels, false));
         }
         let m = model(model_id)?;
         let labels = annotate_model(m, &self.params.annotation)?;

@@ -333,3 +333,37 @@ fn broken_layouts_give_typed_errors_naming_the_file() {
         .expect_err("no scene 190");
     assert!(err.to_string().contains("189"), "{err}");
 }
+
+#[test]
+fn reused_labels_are_read_back_not_annotated_again() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let first = DatasetWriter::new(dir.path(), 11, params()).expect("writer");
+    let (labels, annotated) = first.model_labels(3).expect("model 3");
+    assert!(annotated, "a fresh root annotates");
+    // a later run into the same root: without reuse it annotates again, with it reads
+    let again = DatasetWriter::new(dir.path(), 11, params()).expect("writer");
+    assert!(
+        again.model_labels(3).expect("model 3").1,
+        "no reuse: annotated"
+    );
+    let reuse = DatasetWriter::new(dir.path(), 11, params())
+        .expect("writer")
+        .reuse_existing_labels(true);
+    let (read, annotated) = reuse.model_labels(3).expect("model 3");
+    assert!(!annotated, "reuse: read back");
+    assert_eq!(read, labels, "the labels read back are the annotated ones");
+    // a model with no files yet is still annotated
+    assert!(
+        reuse.model_labels(4).expect("model 4").1,
+        "no file: annotated"
+    );
+    // a labels file without its model files is not taken as complete
+    std::fs::remove_dir_all(dir.path().join("models").join("004")).expect("rm");
+    let partial = DatasetWriter::new(dir.path(), 11, params())
+        .expect("writer")
+        .reuse_existing_labels(true);
+    assert!(
+        partial.model_labels(4).expect("model 4").1,
+        "no model files: annotated"
+    );
+}

@@ -35,7 +35,10 @@ use crate::voxel::SpatialHash;
 pub struct TogNetDetectorConfig {
     /// Region centres per target (the paper's K).
     pub num_regions: usize,
-    /// Grasps decoded per region: its best (θ bin, anchor) cells.
+    /// Grasps decoded per region: its best (θ bin, anchor) cells (at most the 6 × 49 the
+    /// heads score; the paper keeps "those with the highest scores" of a region's 49).
+    /// 20 was chosen on held-out training scenes: more candidates leave more distinct
+    /// collision-free grasps after the filter and NMS, at little cost.
     pub per_region: usize,
     /// Decoded grasps scoring below this are dropped.
     pub min_score: f64,
@@ -71,7 +74,7 @@ impl Default for TogNetDetectorConfig {
     fn default() -> Self {
         Self {
             num_regions: 16,
-            per_region: 10,
+            per_region: 20,
             min_score: 0.0,
             nms: NmsParams::default(),
             collision: Some(CollisionParams::default()),
