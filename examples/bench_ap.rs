@@ -22,7 +22,8 @@
 //!
 //! `--split train --first-scene A --max-scenes N` scores training-split scenes held out
 //! of training instead (a validation set, so that detector settings such as TOGNet's
-//! `--regions` / `--per-region` are chosen without looking at the test scenes).
+//! `num_regions` / `per_region` in `--tognet-config` are chosen without looking at the
+//! test scenes).
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -75,15 +76,10 @@ struct Args {
     /// Only scenes with this id or above (with `--max-scenes`, a window of a split).
     #[arg(long, default_value_t = 0)]
     first_scene: u32,
-    /// TOGNet: region centres per target (the paper's K; default the detector's).
-    #[arg(long)]
-    regions: Option<usize>,
-    /// TOGNet: grasps decoded per region (default the detector's).
-    #[arg(long)]
-    per_region: Option<usize>,
-    /// TOGNet: `TogNetDetectorConfig::push_deeper`, metres (default the detector's).
-    #[arg(long)]
-    push_deeper: Option<f64>,
+    /// TOGNet's detector settings as JSON, the fields of `TogNetDetectorConfig` to
+    /// change, e.g. `'{"num_regions": 32, "per_region": 20}'` (as bench_pick's).
+    #[arg(long, default_value = "{}")]
+    tognet_config: String,
     /// Write the scored grasps in graspnetAPI's dump layout under this folder.
     #[arg(long)]
     dump: Option<PathBuf>,
@@ -210,16 +206,11 @@ fn main() -> Result<()> {
                 None => TogNet::pretrained()?,
             };
             let net = net.to_device(device_from_name(&args.device)?);
-            let mut config = TogNetDetectorConfig::default();
-            if let Some(k) = args.regions {
-                config.num_regions = k;
-            }
-            if let Some(n) = args.per_region {
-                config.per_region = n;
-            }
-            if let Some(d) = args.push_deeper {
-                config.push_deeper = d;
-            }
+            let config = common::with_changes(
+                &TogNetDetectorConfig::default(),
+                &args.tognet_config,
+                "--tognet-config",
+            )?;
             Some(TogNetDetector::new(net, config)?)
         } else {
             None

@@ -316,7 +316,7 @@ fn table_chart(
 fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
     Ok(match name {
         "tognet" => {
-            let config = with_changes(
+            let config = common::with_changes(
                 &TogNetDetectorConfig::default(),
                 tognet_config,
                 "--tognet-config",
@@ -336,24 +336,6 @@ fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
             "--detector must be tognet, target-antipodal, scene-antipodal or contact-graspnet, not {other:?}"
         ),
     })
-}
-
-/// `base` with the fields that the JSON object `changes` names set to its values.
-fn with_changes<T: serde::Serialize + serde::de::DeserializeOwned>(
-    base: &T,
-    changes: &str,
-    flag: &str,
-) -> Result<T> {
-    let bad = |e: &dyn std::fmt::Display| anyhow::anyhow!("{flag} {changes:?}: {e}");
-    let mut value = serde_json::to_value(base).map_err(|e| bad(&e))?;
-    let changes: serde_json::Value = serde_json::from_str(changes).map_err(|e| bad(&e))?;
-    let (Some(fields), Some(set)) = (value.as_object_mut(), changes.as_object()) else {
-        bail!("{flag} {changes}: expected a JSON object of fields to change");
-    };
-    for (k, v) in set {
-        fields.insert(k.clone(), v.clone());
-    }
-    serde_json::from_value(value).map_err(|e| bad(&e))
 }
 
 /// The run's detector and planner, and the arm's start configuration.
@@ -549,7 +531,7 @@ fn main() -> Result<()> {
         bail!("--guidance must be mask or click, not {:?}", args.guidance);
     }
     let det = detector(&args.detector, &args.tognet_config)?;
-    let planner_config = with_changes(
+    let planner_config = common::with_changes(
         &PlannerConfig {
             // the success line is 10 cm; a held object settles a little in the fingers
             lift_height: 0.15,

@@ -336,3 +336,21 @@ pub fn plot_loss_csv(csv: &std::path::Path, png: &std::path::Path) -> anyhow::Re
     img.save(png)?;
     Ok(())
 }
+
+/// `base` with the fields that the JSON object `changes` names set to its values.
+pub fn with_changes<T: serde::Serialize + serde::de::DeserializeOwned>(
+    base: &T,
+    changes: &str,
+    flag: &str,
+) -> anyhow::Result<T> {
+    let bad = |e: &dyn std::fmt::Display| anyhow::anyhow!("{flag} {changes:?}: {e}");
+    let mut value = serde_json::to_value(base).map_err(|e| bad(&e))?;
+    let changes: serde_json::Value = serde_json::from_str(changes).map_err(|e| bad(&e))?;
+    let (Some(fields), Some(set)) = (value.as_object_mut(), changes.as_object()) else {
+        anyhow::bail!("{flag} {changes}: expected a JSON object of fields to change");
+    };
+    for (k, v) in set {
+        fields.insert(k.clone(), v.clone());
+    }
+    serde_json::from_value(value).map_err(|e| bad(&e))
+}

@@ -333,10 +333,6 @@ impl VoxelCloud {
                 format!("the voxel size must be a positive number of metres, got {voxel}"),
             ));
         }
-        let key = |p: &Point3<f64>, s: f64| {
-            let (x, y, z) = cell_of(p, s);
-            [x, y, z]
-        };
         // each voxel's ball sits at the mean of its points: on the observed surface, where
         // the voxel's centre may lie up to half a diagonal off it (a 1 cm grid moves
         // surfaces by up to ±8.7 mm)
@@ -344,7 +340,7 @@ impl VoxelCloud {
         let mut sums: Vec<(Vector3<f64>, f64)> = Vec::new();
         for p in points {
             if p.coords.iter().all(|v| v.is_finite()) {
-                let i = *index.entry(key(&p, voxel)).or_insert_with(|| {
+                let i = *index.entry(voxel_key(&p, voxel)).or_insert_with(|| {
                     sums.push((Vector3::zeros(), 0.0));
                     sums.len() - 1
                 });
@@ -356,7 +352,7 @@ impl VoxelCloud {
         let cell = voxel * 8.0;
         let mut cells: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
         for (i, c) in centres.iter().enumerate() {
-            cells.entry(key(c, cell)).or_default().push(i);
+            cells.entry(voxel_key(c, cell)).or_default().push(i);
         }
         Ok(Self {
             voxel,
@@ -545,10 +541,7 @@ impl Obstacles {
         if dilation > 0.0 && !scene.target_points.is_empty() {
             // target points hashed in cells of the dilation: a point's neighbours within
             // it are in the 27 cells around its own
-            let cell = |p: &Point3<f64>| {
-                let (x, y, z) = cell_of(p, dilation);
-                [x, y, z]
-            };
+            let cell = |p: &Point3<f64>| voxel_key(p, dilation);
             let mut grid: HashMap<[i64; 3], Vec<Point3<f64>>> = HashMap::new();
             for &i in &scene.target_points {
                 let p = scene.points[i];
@@ -1019,4 +1012,10 @@ impl crate::ik::StepConstraints for CollisionDampers<'_> {
         }
         Ok(rows)
     }
+}
+
+/// The key of the cell of side `cell` that `p` falls in ([`cell_of`] as an array).
+fn voxel_key(p: &Point3<f64>, cell: f64) -> [i64; 3] {
+    let (x, y, z) = cell_of(p, cell);
+    [x, y, z]
 }

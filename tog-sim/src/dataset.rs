@@ -202,14 +202,11 @@ impl DatasetWriter {
             .lock()
             .map_err(|_| Error::invalid_argument("writer", "a writer thread panicked"))?
             .contains(&model_id);
-        let reusable = self.reuse_labels
-            && path.is_file()
-            && self
-                .root
-                .join("models")
-                .join(format!("{model_id:03}"))
-                .is_dir();
-        if done || reusable {
+        if done {
+            return Ok((GraspLabels::read(&path)?, false));
+        }
+        let model_dir = self.root.join("models").join(format!("{model_id:03}"));
+        if self.reuse_labels && path.is_file() && model_dir.is_dir() {
             let labels = GraspLabels::read(&path)?;
             if let Ok(mut set) = self.written_models.lock() {
                 set.insert(model_id);
@@ -224,11 +221,7 @@ impl DatasetWriter {
         let tmp = dir.join(format!(".{model_id:03}_labels.npz.{}", std::process::id()));
         labels.write(&tmp)?;
         std::fs::rename(&tmp, &path).map_err(|e| Error::io(&path, e))?;
-        write_model_files(
-            &self.root.join("models").join(format!("{model_id:03}")),
-            &m.shape,
-            u64::from(model_id),
-        )?;
+        write_model_files(&model_dir, &m.shape, u64::from(model_id))?;
         if let Ok(mut set) = self.written_models.lock() {
             set.insert(model_id);
         }
