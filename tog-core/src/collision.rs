@@ -195,7 +195,13 @@ pub struct HeightMap {
     to_plane: Matrix3<f64>,
     cell: f64,
     cells: CellMap<(i64, i64), f64>,
+    /// The highest top of each block of [`COARSE`] × [`COARSE`] cells, so that a box
+    /// test skips whole blocks below it.
+    blocks: CellMap<(i64, i64), f64>,
 }
+
+/// Cells along each side of a [`HeightMap`] block.
+const COARSE: i64 = 8;
 
 impl HeightMap {
     /// The height map of `points` over `plane`, cells of edge `cell` metres.
@@ -213,12 +219,15 @@ impl HeightMap {
             to_plane: Matrix3::from_rows(&[e1.transpose(), e2.transpose(), n.transpose()]),
             cell,
             cells: CellMap::default(),
+            blocks: CellMap::default(),
         };
         for p in points {
             let h = plane.signed_distance(p);
             let key = map.key(p);
             let e = map.cells.entry(key).or_insert(h);
             *e = e.max(h);
+            let b = map.blocks.entry(block_of(key)).or_insert(h);
+            *b = b.max(h);
         }
         map
     }
@@ -258,31 +267,51 @@ impl HeightMap {
         if low < 0.0 {
             return true;
         }
-        let span = |lo: f64, hi: f64| floor_i64(lo / self.cell)..=floor_i64(hi / self.cell);
+        let (i0, i1) = (
+            floor_i64((c.x - reach.x) / self.cell),
+            floor_i64((c.x + reach.x) / self.cell),
+        );
+        let (j0, j1) = (
+            floor_i64((c.y - reach.y) / self.cell),
+            floor_i64((c.y + reach.y) / self.cell),
+        );
         let half_cell = self.cell / 2.0;
-        for i in span(c.x - reach.x, c.x + reach.x) {
-            for j in span(c.y - reach.y, c.y + reach.y) {
-                let Some(&top) = self.cells.get(&(i, j)) else {
-                    continue;
-                };
-                if top <= low {
+        // blocks whose highest point is below the box hold no cell that reaches it
+        for bi in i0.div_euclid(COARSE)..=i1.div_euclid(COARSE) {
+            for bj in j0.div_euclid(COARSE)..=j1.div_euclid(COARSE) {
+                if self.blocks.get(&(bi, bj)).is_none_or(|&top| top <= low) {
                     continue;
                 }
-                // the cell's occupied column, cut off a cell below the box
-                let bottom = low - self.cell;
-                let column_center = Vector3::new(
-                    (i as f64 + 0.5) * self.cell,
-                    (j as f64 + 0.5) * self.cell,
-                    (bottom + top) / 2.0,
-                );
-                let column_half = Vector3::new(half_cell, half_cell, (top - bottom) / 2.0);
-                if obb_overlaps_aabb(&(c - column_center), &r, half, &column_half) {
-                    return true;
+                for i in i0.max(bi * COARSE)..=i1.min(bi * COARSE + COARSE - 1) {
+                    for j in j0.max(bj * COARSE)..=j1.min(bj * COARSE + COARSE - 1) {
+                        let Some(&top) = self.cells.get(&(i, j)) else {
+                            continue;
+                        };
+                        if top <= low {
+                            continue;
+                        }
+                        // the cell's occupied column, cut off a cell below the box
+                        let bottom = low - self.cell;
+                        let column_center = Vector3::new(
+                            (i as f64 + 0.5) * self.cell,
+                            (j as f64 + 0.5) * self.cell,
+                            (bottom + top) / 2.0,
+                        );
+                        let column_half = Vector3::new(half_cell, half_cell, (top - bottom) / 2.0);
+                        if obb_overlaps_aabb(&(c - column_center), &r, half, &column_half) {
+                            return true;
+                        }
+                    }
                 }
             }
         }
         false
     }
+}
+
+/// The [`HeightMap`] block of a cell.
+fn block_of((i, j): (i64, i64)) -> (i64, i64) {
+    (i.div_euclid(COARSE), j.div_euclid(COARSE))
 }
 
 impl CollisionFilter {
@@ -336,26 +365,45 @@ impl CollisionFilter {
 
     /// Checks one grasp (its width and depth; the gripper's own height and finger sizes).
     pub fn check(&self, grasp: &Grasp) -> CollisionReport {
-        self.evaluate(grasp, false)
+        self.evaluate(grasp, false, false)
     }
 
     /// `self.check(grasp).is_free()`, stopping at the first check that fails (the
     /// cheapest run first), so rejected grasps cost less.
     pub fn is_free(&self, grasp: &Grasp) -> bool {
-        self.evaluate(grasp, true).is_free()
+        self.evaluate(grasp, true, false).is_free()
+    }
+
+    /// Whether the gripper's body alone, its palm and approach corridor without the
+    /// fingers and the closing region, passes the collision, support and visibility
+    /// checks ([`Self::is_free`] implies it). While the opened jaws stay within
+    /// [`GripperModel::body_fixed_up_to`] the body is the same at every width, so a grasp
+    /// whose body is not free is not free at any such width either: a caller that is
+    /// about to narrow a grasp can rule it out first.
+    pub fn body_is_free(&self, grasp: &Grasp) -> bool {
+        let r = self.evaluate(grasp, true, true);
+        !r.collides && !r.below_support && !r.hidden
+    }
+
+    /// The opening the fingers are checked at: the grasp's, `opening_margin` wider, at
+    /// most the gripper's largest (never narrower than the grasp's).
+    pub fn checked_opening(&self, width: f64) -> f64 {
+        (width + self.params.opening_margin)
+            .min(self.params.gripper.max_width)
+            .max(width)
     }
 
     /// The checks of one grasp. With `stop_early` the first failing check returns at
     /// once: the report's `is_free()` is still exact, its other fields may be partial.
-    fn evaluate(&self, grasp: &Grasp, stop_early: bool) -> CollisionReport {
+    /// With `body_only` only the palm and approach corridor are checked (never empty).
+    fn evaluate(&self, grasp: &Grasp, stop_early: bool, body_only: bool) -> CollisionReport {
         let gm = &self.params.gripper;
-        let opened = (grasp.width + self.params.opening_margin)
-            .min(gm.max_width)
-            .max(grasp.width);
+        let opened = self.checked_opening(grasp.width);
         let boxes = gm.boxes(opened, grasp.depth);
         let solid = boxes.inflated(self.params.safety_margin);
         let closing = gm.boxes(grasp.width, grasp.depth).closing;
-        let parts = [solid.left, solid.right, solid.palm, solid.approach];
+        let all = [solid.left, solid.right, solid.palm, solid.approach];
+        let parts = if body_only { &all[2..] } else { &all[..] };
         let mut report = CollisionReport {
             colliding_points: 0,
             inner_points: 0,
@@ -408,7 +456,8 @@ impl CollisionFilter {
             return report;
         }
         // the scene points in the parts' camera-frame bounding boxes, each visited once
-        // (in the first box that holds it)
+        // (in the first box that holds it); the whole gripper's volume also for the body
+        // alone, so that a body that collides means the whole gripper does
         let voxel_volume = self.params.voxel_size.powi(3);
         let gripper_volume = boxes.left.volume()
             + boxes.right.volume()
@@ -419,8 +468,13 @@ impl CollisionFilter {
             |colliding: usize| colliding as f64 / in_voxels > self.params.collision_thresh;
         let rt: Matrix3<f64> = grasp.rotation.transpose();
         let t = grasp.point();
-        let aabbs = [solid.left, solid.right, solid.palm, solid.approach, closing]
+        let all_aabbs = [solid.left, solid.right, solid.palm, solid.approach, closing]
             .map(|b| b.camera_aabb(grasp));
+        let aabbs = if body_only {
+            &all_aabbs[2..4]
+        } else {
+            &all_aabbs[..]
+        };
         let (mut colliding, mut inner) = (0usize, 0usize);
         for (k, (lo, hi)) in aabbs.iter().enumerate() {
             let flow = self.scene.try_for_each_in_box(lo, hi, |_, p| {
@@ -450,7 +504,7 @@ impl CollisionFilter {
         }
         let empty_by_volume =
             (inner as f64) < self.params.empty_thresh * closing.volume() / voxel_volume;
-        report.empty = inner < self.params.min_inner_points || empty_by_volume;
+        report.empty = !body_only && (inner < self.params.min_inner_points || empty_by_volume);
         // only grasps that pass the cheaper checks pay for the height map
         if !below_plane
             && !report.collides
@@ -679,6 +733,38 @@ mod tests {
             free > 0 && collides > 0 && empty > 0 && below > 0 && hidden > 0,
             "free {free} collides {collides} empty {empty} below {below} hidden {hidden}"
         );
+    }
+
+    #[test]
+    fn a_grasp_whose_body_is_not_free_is_free_at_no_narrower_width() {
+        let f = cube_filter();
+        let fixed = f.params.gripper.body_fixed_up_to();
+        // the 2F-85's 13 cm housing less two 1 cm fingers
+        assert!((fixed - 0.11).abs() < 1e-12, "{fixed}");
+        assert_eq!(GripperModel::graspnet_baseline().body_fixed_up_to(), 0.0);
+        let (mut body_blocked, mut free) = (0, 0);
+        for g in random_grasps(400, 7) {
+            let body = f.body_is_free(&g);
+            // the body check is part of the full one
+            assert!(!f.is_free(&g) || body, "{g:?}");
+            free += usize::from(f.is_free(&g));
+            if body {
+                continue;
+            }
+            body_blocked += 1;
+            for k in 0..=8 {
+                let mut narrower = g;
+                narrower.width = g.width * f64::from(k) / 8.0;
+                assert!(f.checked_opening(narrower.width) <= fixed);
+                assert!(
+                    !f.is_free(&narrower),
+                    "{narrower:?} {:?}",
+                    f.check(&narrower)
+                );
+                assert!(!f.body_is_free(&narrower), "{narrower:?}");
+            }
+        }
+        assert!(body_blocked > 50 && free > 0, "{body_blocked} {free}");
     }
 
     #[test]

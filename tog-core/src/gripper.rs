@@ -247,6 +247,15 @@ impl GripperModel {
         }
     }
 
+    /// The widest opening at which the palm and approach corridor ([`Self::boxes`]) do
+    /// not depend on the width: the housing's width less two fingers, 0 without a housing
+    /// (the palm then spans the open jaws). For any two openings up to it, the body is
+    /// the same box.
+    pub fn body_fixed_up_to(&self) -> f64 {
+        self.housing
+            .map_or(0.0, |h| (h.width - 2.0 * self.finger_width).max(0.0))
+    }
+
     /// Radius of a sphere around the grasp point that contains every box.
     pub fn bounding_radius(&self, width: f64, depth: f64) -> f64 {
         let b = self.boxes(width, depth);

@@ -27,7 +27,7 @@ use crate::patch::crop_patches;
 use crate::plane::{PlaneParams, fit_dominant_plane};
 use crate::sampling::sample_region_centres;
 use crate::target::Target;
-use crate::voxel::SpatialHash;
+use crate::voxel::{SpatialHash, voxel_downsample};
 
 /// Settings of [`TogNetDetector`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -37,8 +37,10 @@ pub struct TogNetDetectorConfig {
     pub num_regions: usize,
     /// Grasps decoded per region: its best (θ bin, anchor) cells (at most the 6 × 49 the
     /// heads score; the paper keeps "those with the highest scores" of a region's 49).
-    /// 20 was chosen on held-out training scenes: more candidates leave more distinct
-    /// collision-free grasps after the filter and NMS, at little cost.
+    /// 100 was chosen on held-out training scenes: more candidates leave more distinct
+    /// collision-free grasps after the filter and NMS (the AP scores a target's 10 best
+    /// and counts missing ones as failures); past 100 the gain is small and the filter's
+    /// time grows (tog-core's README).
     pub per_region: usize,
     /// Decoded grasps scoring below this are dropped.
     pub min_score: f64,
@@ -74,7 +76,7 @@ impl Default for TogNetDetectorConfig {
     fn default() -> Self {
         Self {
             num_regions: 16,
-            per_region: 20,
+            per_region: 100,
             min_score: 0.0,
             nms: NmsParams::default(),
             collision: Some(CollisionParams::default()),
@@ -145,11 +147,12 @@ pub fn decode_regions(
     Ok(out)
 }
 
-/// Narrows each grasp's opening to what `points` (the target's, camera frame) need: of
-/// the points inside the grasp's closing region (between the jaws at its width), the
-/// farthest from the grasp centre along the closing axis sets `width = 2 · max |y| +
-/// margin`, the annotation's convention. A grasp is never widened, and one with fewer
-/// than `min_points` points between its jaws keeps its width.
+/// Narrows each grasp's opening to what `points` (the target's, camera frame, downsampled
+/// to [`FIT_VOXEL`] voxels first) need: of the points inside the grasp's closing region
+/// (between the jaws at its width), the farthest from the grasp centre along the closing
+/// axis sets `width = 2 · max |y| + margin`, the annotation's convention. A grasp is
+/// never widened, and one with fewer than `min_points` points (voxels) between its jaws
+/// keeps its width.
 ///
 /// TOGNet's width head tends to the gripper's full opening (on the pick benchmark most
 /// executed grasps were decoded at 80-85 mm around objects 40-60 mm across); a camera
@@ -162,7 +165,7 @@ pub fn fit_width(
     margin: f64,
     min_points: usize,
 ) -> GraspSet {
-    let index = SpatialHash::new(points.to_vec(), FIT_CELL);
+    let index = fit_index(points);
     grasps
         .iter()
         .map(|g| fit_width_of(g, &index, gripper, margin, min_points))
@@ -172,6 +175,17 @@ pub fn fit_width(
 /// Cell edge of the index [`fit_width`] queries, metres: smaller than a closing region,
 /// so the cells its tilted box misses are skipped whole.
 const FIT_CELL: f64 = 0.02;
+
+/// Voxel edge the target's points are downsampled to before [`fit_width`] indexes them,
+/// metres. A camera ~0.5 m away sees the target ~1 mm between pixels, so each grasp's fit
+/// visits ~4× fewer points; a voxel's mean stands for its points, so the farthest point
+/// between the jaws moves by at most a voxel's diagonal (3.5 mm), against the 1 cm margin.
+pub const FIT_VOXEL: f64 = 0.002;
+
+/// The index [`fit_width`] queries: `points` downsampled to [`FIT_VOXEL`] voxels.
+fn fit_index(points: &[Point3<f64>]) -> SpatialHash {
+    SpatialHash::new(voxel_downsample(points, FIT_VOXEL), FIT_CELL)
+}
 
 /// [`fit_width`] of one grasp.
 fn fit_width_of(
@@ -465,10 +479,7 @@ impl GraspDetector for TogNetDetector {
             .config
             .collision
             .map_or_else(GripperModel::robotiq_2f85, |c| c.gripper);
-        let index = self
-            .config
-            .fit_width
-            .map(|_| SpatialHash::new(cloud.points().to_vec(), FIT_CELL));
+        let index = self.config.fit_width.map(|_| fit_index(cloud.points()));
         let fit = |g: &Grasp| match (self.config.fit_width, &index) {
             (Some(margin), Some(index)) => fit_width_of(g, index, &gripper, margin, 3),
             _ => *g,
@@ -500,6 +511,16 @@ impl GraspDetector for TogNetDetector {
                     "collision filter"
                 );
             }
+            // A variant whose body (palm, corridor) is not free is not free narrowed
+            // either while the body does not depend on the opening: it is ruled out
+            // before fit_width runs (the same grasps come out, cheaper).
+            let body_fixed = gripper.body_fixed_up_to();
+            let free = |v: Grasp| {
+                if filter.checked_opening(v.width) <= body_fixed && !filter.body_is_free(&v) {
+                    return None;
+                }
+                Some(fit(&v)).filter(|f| filter.is_free(f))
+            };
             // the deepest free variant of each, through NMS; without a push a variant
             // has its candidate's pose (fit_width changes only the width)
             let candidates: Vec<Grasp> = grasps.iter().copied().collect();
@@ -509,7 +530,7 @@ impl GraspDetector for TogNetDetector {
                 &self.config.nms,
                 self.config.max_grasps,
                 self.config.push_deeper == 0.0,
-                |g| variants(g).find(|v| filter.is_free(v)),
+                |g| push_variants(*g, self.config.push_deeper).find_map(free),
             )
             .into();
         } else {
@@ -609,7 +630,11 @@ mod tests {
         let set: GraspSet = [grasp(0.08), grasp(0.03)].into_iter().collect();
         let out = fit_width(&set, &points, &gripper, 0.01, 3);
         let w: Vec<f64> = out.iter().map(|g| g.width).collect();
-        assert!((w[0] - (2.0 * 0.02 + 0.01)).abs() < 1e-9, "{w:?}");
+        // the points are fitted as FIT_VOXEL voxels: the farthest moves by at most a
+        // voxel's diagonal, the width by twice that
+        let exact = 2.0 * 0.02 + 0.01;
+        let slack = 2.0 * FIT_VOXEL * 3f64.sqrt();
+        assert!((w[0] - exact).abs() <= slack && w[0] < 0.08, "{w:?}");
         // never widened: the points reach 1.5 cm inside a 3 cm opening
         assert!((w[1] - 0.03).abs() < 1e-12, "{w:?}");
         // pose, depth and score are untouched
