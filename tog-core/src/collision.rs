@@ -374,20 +374,27 @@ impl CollisionFilter {
         self.evaluate(grasp, true, false).is_free()
     }
 
+    /// Whether no grasp of `grasp`'s pose at its width or narrower can be free: its
+    /// opened jaws stay within [`GripperModel::body_fixed_up_to`], so the gripper's body
+    /// (palm and approach corridor) is the same at every such width, and that body fails
+    /// a check. A caller about to narrow a grasp (TOGNet's `fit_width`) rules it out
+    /// first, for the cost of the body's checks alone.
+    pub fn rules_out_narrower(&self, grasp: &Grasp) -> bool {
+        self.checked_opening(grasp.width) <= self.params.gripper.body_fixed_up_to()
+            && !self.body_is_free(grasp)
+    }
+
     /// Whether the gripper's body alone, its palm and approach corridor without the
     /// fingers and the closing region, passes the collision, support and visibility
-    /// checks ([`Self::is_free`] implies it). While the opened jaws stay within
-    /// [`GripperModel::body_fixed_up_to`] the body is the same at every width, so a grasp
-    /// whose body is not free is not free at any such width either: a caller that is
-    /// about to narrow a grasp can rule it out first.
-    pub fn body_is_free(&self, grasp: &Grasp) -> bool {
+    /// checks ([`Self::is_free`] implies it).
+    fn body_is_free(&self, grasp: &Grasp) -> bool {
         let r = self.evaluate(grasp, true, true);
         !r.collides && !r.below_support && !r.hidden
     }
 
     /// The opening the fingers are checked at: the grasp's, `opening_margin` wider, at
     /// most the gripper's largest (never narrower than the grasp's).
-    pub fn checked_opening(&self, width: f64) -> f64 {
+    fn checked_opening(&self, width: f64) -> f64 {
         (width + self.params.opening_margin)
             .min(self.params.gripper.max_width)
             .max(width)
@@ -747,6 +754,7 @@ mod tests {
             let body = f.body_is_free(&g);
             // the body check is part of the full one
             assert!(!f.is_free(&g) || body, "{g:?}");
+            assert_eq!(f.rules_out_narrower(&g), !body, "{g:?}");
             free += usize::from(f.is_free(&g));
             if body {
                 continue;

@@ -511,12 +511,10 @@ impl GraspDetector for TogNetDetector {
                     "collision filter"
                 );
             }
-            // A variant whose body (palm, corridor) is not free is not free narrowed
-            // either while the body does not depend on the opening: it is ruled out
-            // before fit_width runs (the same grasps come out, cheaper).
-            let body_fixed = gripper.body_fixed_up_to();
+            // a variant that no narrowing can free is ruled out before fit_width runs
+            // (the same grasps come out, cheaper)
             let free = |v: Grasp| {
-                if filter.checked_opening(v.width) <= body_fixed && !filter.body_is_free(&v) {
+                if filter.rules_out_narrower(&v) {
                     return None;
                 }
                 Some(fit(&v)).filter(|f| filter.is_free(f))
