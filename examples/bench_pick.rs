@@ -18,7 +18,7 @@
 //! cargo run --release --example bench_pick -- --merge a.jsonl b.jsonl --png docs/bench_pick.png
 //! ```
 //!
-//! Detectors: `tognet` (shipped weights; `--tognet-config '{"fit_width": null}'` changes
+//! Detectors: `tognet` (shipped weights, or `--weights FILE`; `--tognet-config '{"fit_width": null}'` changes
 //! fields of its `TogNetDetectorConfig`), `target-antipodal`, `scene-antipodal` (+ mask),
 //! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). `--planner-config
 //! '{"voxel": 0.005}'` changes fields of the planner's `PlannerConfig` (the benchmark's
@@ -28,7 +28,7 @@
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
 //! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode",
-//! "tognet_config","planner_config"}`
+//! "tognet_config","planner_config","weights"}`
 //! (`rejections`: every rejection of the episodes that ended without a plan, by kind@stage;
 //! `ms_per_episode`: wall-clock time per stage, the scene's settling and render shared out
 //! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
@@ -38,7 +38,7 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Result, bail};
@@ -99,6 +99,10 @@ struct Args {
     /// change, e.g. `'{"per_region": 30, "fit_width": null}'`.
     #[arg(long, default_value = "{}")]
     tognet_config: String,
+    /// TOGNet weights (safetensors, e.g. from `train_tognet`); without it, the weights
+    /// shipped with tog-core.
+    #[arg(long)]
+    weights: Option<PathBuf>,
     /// The planner's settings as JSON, the fields of `PlannerConfig` to change from the
     /// benchmark's (the defaults with a 15 cm lift), e.g. `'{"voxel": 0.005}'`.
     #[arg(long, default_value = "{}")]
@@ -143,10 +147,10 @@ struct Run {
     ms: BTreeMap<String, f64>,
     /// The detector and planner settings of the lines summed (lines older than the
     /// fields have none).
-    configs: std::collections::BTreeSet<(String, String)>,
+    configs: std::collections::BTreeSet<(String, String, String)>,
 }
 
-fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
+fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
     let mut runs: BTreeMap<(String, String, String), Run> = BTreeMap::new();
     for file in files {
         let text = std::fs::read_to_string(file)
@@ -168,6 +172,7 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
             let config = (
                 field("tognet_config").unwrap_or_else(|| "{}".into()),
                 field("planner_config").unwrap_or_else(|| "{}".into()),
+                field("weights").unwrap_or_else(|| "shipped".into()),
             );
             if run.configs.insert(config) && run.configs.len() > 1 {
                 tracing::warn!(
@@ -175,7 +180,7 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
                     guidance = guid,
                     camera = cam,
                     configs = ?run.configs,
-                    "summing lines run with different --tognet-config / --planner-config"
+                    "summing lines run with different --tognet-config / --planner-config / --weights"
                 );
             }
             let n = v["episodes"].as_u64().unwrap_or(0) as usize;
@@ -251,10 +256,7 @@ fn merge(files: &[PathBuf], png: &std::path::Path) -> Result<()> {
 }
 
 /// One stacked bar per run: the share of each outcome class, success first.
-fn table_chart(
-    runs: &BTreeMap<(String, String, String), Run>,
-    path: &std::path::Path,
-) -> Result<()> {
+fn table_chart(runs: &BTreeMap<(String, String, String), Run>, path: &Path) -> Result<()> {
     let (label_w, bar_w, row_h) = (330i64, 600i64, 34i64);
     let (w, h) = (
         (label_w + bar_w + 30) as u32,
@@ -313,7 +315,11 @@ fn table_chart(
     common::save_png(&img, path)
 }
 
-fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
+fn detector(
+    name: &str,
+    tognet_config: &str,
+    weights: Option<&Path>,
+) -> Result<Box<dyn GraspDetector>> {
     Ok(match name {
         "tognet" => {
             let config = common::with_changes(
@@ -321,7 +327,11 @@ fn detector(name: &str, tognet_config: &str) -> Result<Box<dyn GraspDetector>> {
                 tognet_config,
                 "--tognet-config",
             )?;
-            Box::new(TogNetDetector::new(TogNet::pretrained()?, config)?)
+            let net = match weights {
+                Some(p) => TogNet::load(p)?,
+                None => TogNet::pretrained()?,
+            };
+            Box::new(TogNetDetector::new(net, config)?)
         }
         "target-antipodal" => Box::new(AntipodalDetector::new(AntipodalConfig::default())?),
         "scene-antipodal" => Box::new(SceneMasked::new(AntipodalDetector::new(AntipodalConfig {
@@ -491,7 +501,7 @@ fn chart(
     classes: &BTreeMap<String, usize>,
     episodes: usize,
     title: &str,
-    path: &std::path::Path,
+    path: &Path,
 ) -> Result<()> {
     let (w, h) = (900u32, 340u32);
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
@@ -530,7 +540,10 @@ fn main() -> Result<()> {
     if !matches!(args.guidance.as_str(), "mask" | "click") {
         bail!("--guidance must be mask or click, not {:?}", args.guidance);
     }
-    let det = detector(&args.detector, &args.tognet_config)?;
+    if args.weights.is_some() && args.detector != "tognet" {
+        bail!("--weights is for --detector tognet, not {}", args.detector);
+    }
+    let det = detector(&args.detector, &args.tognet_config, args.weights.as_deref())?;
     let planner_config = common::with_changes(
         &PlannerConfig {
             // the success line is 10 cm; a held object settles a little in the fingers
@@ -696,6 +709,7 @@ fn main() -> Result<()> {
                 "ms_per_episode": timing.per_episode_ms(episodes),
                 "tognet_config": args.tognet_config,
                 "planner_config": args.planner_config,
+                "weights": args.weights.as_ref().map(|p| p.display().to_string()),
             })
         );
     }
