@@ -34,7 +34,7 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 use tog::core::io::graspnet::{GraspNetDataset, SceneSplit, choose_targets};
 use tog::core::io::{OverlayStyle, draw_grasps_colored, write_png};
-use tog::core::tognet::{TogNet, TogNetDetector, TogNetDetectorConfig, device_from_name};
+use tog::core::tognet::{TogNetDetector, TogNetDetectorConfig, device_from_name};
 use tog::core::{AntipodalConfig, AntipodalDetector, GraspDetector, GraspSet, Target};
 use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
 use tog::sim::{
@@ -201,11 +201,8 @@ fn main() -> Result<()> {
             None
         },
         tognet: if args.detector == "tognet" {
-            let net = match &args.weights {
-                Some(p) => TogNet::load(p)?,
-                None => TogNet::pretrained()?,
-            };
-            let net = net.to_device(device_from_name(&args.device)?);
+            let net = common::tognet_weights(args.weights.as_deref())?
+                .to_device(device_from_name(&args.device)?);
             let config = common::with_changes(
                 &TogNetDetectorConfig::default(),
                 &args.tognet_config,

@@ -45,7 +45,7 @@ use anyhow::{Result, bail};
 use clap::Parser;
 use image::{Rgb, RgbImage};
 use tog::core::nalgebra::{Isometry3, Point3, Vector3};
-use tog::core::tognet::{TogNet, TogNetDetector, TogNetDetectorConfig};
+use tog::core::tognet::{TogNetDetector, TogNetDetectorConfig};
 use tog::core::{
     AntipodalConfig, AntipodalDetector, CameraIntrinsics, Grasp, GraspDetector, GraspSet,
     GripperModel, PointCloud, Target,
@@ -327,11 +327,10 @@ fn detector(
                 tognet_config,
                 "--tognet-config",
             )?;
-            let net = match weights {
-                Some(p) => TogNet::load(p)?,
-                None => TogNet::pretrained()?,
-            };
-            Box::new(TogNetDetector::new(net, config)?)
+            Box::new(TogNetDetector::new(
+                common::tognet_weights(weights)?,
+                config,
+            )?)
         }
         "target-antipodal" => Box::new(AntipodalDetector::new(AntipodalConfig::default())?),
         "scene-antipodal" => Box::new(SceneMasked::new(AntipodalDetector::new(AntipodalConfig {

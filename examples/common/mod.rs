@@ -25,6 +25,15 @@ pub fn init_tracing() {
         .init();
 }
 
+/// TOGNet with the weights at `path` (a user's or `train_tognet`'s safetensors), or the
+/// weights shipped with tog-core when there is none: the examples' `--weights`.
+pub fn tognet_weights(path: Option<&std::path::Path>) -> anyhow::Result<tog::core::tognet::TogNet> {
+    Ok(match path {
+        Some(p) => tog::core::tognet::TogNet::load(p)?,
+        None => tog::core::tognet::TogNet::pretrained()?,
+    })
+}
+
 /// A progress bar over `len` items named `unit`, ticking on its own.
 pub fn progress(len: u64, unit: &str) -> anyhow::Result<ProgressBar> {
     let bar = ProgressBar::new(len);
