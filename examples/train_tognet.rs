@@ -12,7 +12,9 @@
 //!   weights;
 //! - every epoch: a resumable checkpoint in `<out>.ckpt/` (`--resume` continues from it),
 //!   the weights exported to `<out>`, the target-oriented AP on the held-out scenes, and
-//!   the loss curves as `<out>.loss.csv` and `<out>.loss.png`.
+//!   the loss curves as `<out>.loss.csv` and `<out>.loss.png`;
+//! - `--label-ties first|deepest` picks which of a cell's equally scored labels its
+//!   position target takes (tog-core's README).
 
 use std::collections::BTreeSet;
 use std::io::Write;
@@ -28,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use tog::core::burn::module::Module;
 use tog::core::burn::optim::{AdamWConfig, GradientsParams};
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
-use tog::core::tognet::dataset::{HeadTargets, RegionShard};
+use tog::core::tognet::dataset::{HeadTargets, LabelTies, RegionShard};
 use tog::core::tognet::train::{
     LOSS_TERMS, LossWeights, load_checkpoint, losses, make_batch, refine_anchors, save_checkpoint,
 };
@@ -89,6 +91,11 @@ struct Args {
     /// Ablation: no XY modality.
     #[arg(long)]
     no_xy: bool,
+    /// Which of a cell's equally scored labels its position target takes: `first` (the
+    /// shard's order, a grasp point's shallowest depth) or `deepest` (the grasp point
+    /// farthest along its approach). Not in the paper.
+    #[arg(long, default_value = "first")]
+    label_ties: LabelTies,
     /// Scenes held out of training (comma-separated ids); their shards are skipped.
     #[arg(long, value_delimiter = ',')]
     val_scenes: Vec<u32>,
@@ -119,6 +126,9 @@ struct State {
     elapsed_s: f64,
     samples: usize,
     seed: u64,
+    /// Absent in checkpoints written before the option existed, which used `first`.
+    #[serde(default)]
+    label_ties: LabelTies,
 }
 
 fn scene_of(path: &Path) -> Option<u32> {
@@ -212,6 +222,15 @@ fn main() -> Result<()> {
     } else {
         None
     };
+    if let Some(s) = &state
+        && s.label_ties != args.label_ties
+    {
+        bail!(
+            "--resume: the checkpoint was trained with --label-ties {}, not {}",
+            s.label_ties,
+            args.label_ties
+        );
+    }
     let config = match &state {
         Some(s) => s.config.clone(),
         None => {
@@ -237,7 +256,7 @@ fn main() -> Result<()> {
     let targets: Vec<HeadTargets> = shard
         .labels
         .iter()
-        .map(|l| HeadTargets::encode(l, &config.anchors, config.max_offset))
+        .map(|l| HeadTargets::encode_with(l, &config.anchors, config.max_offset, args.label_ties))
         .collect();
     let labelled = targets
         .iter()
@@ -356,6 +375,7 @@ fn main() -> Result<()> {
             elapsed_s: elapsed0 + start.elapsed().as_secs_f64(),
             samples,
             seed: args.seed,
+            label_ties: args.label_ties,
         };
         std::fs::write(ckpt.join("state.json"), serde_json::to_string_pretty(&st)?)?;
         let net = TogNet::new(&model, config.clone());
@@ -374,14 +394,19 @@ fn main() -> Result<()> {
         csv.flush()?;
         common::plot_loss_csv(&csv_path, &png_path)?;
         eprintln!(
-            "epoch {epoch}: loss {:.4} ({}), {rate:.1} samples/s, val AP {last_val:.2}",
+            "epoch {epoch}: loss {:.4} ({}), {rate:.1} samples/s, val AP {}",
             sums[0] / count.max(1) as f64,
             LOSS_TERMS
                 .iter()
                 .zip(&sums[1..])
                 .map(|(n, s)| format!("{n} {:.4}", s / count.max(1) as f64))
                 .collect::<Vec<_>>()
-                .join(", ")
+                .join(", "),
+            if last_val.is_nan() {
+                "- (no --val-data and --val-scenes)".to_string()
+            } else {
+                format!("{last_val:.2}")
+            }
         );
         if done {
             break;
@@ -395,6 +420,7 @@ fn main() -> Result<()> {
         "wall_s": wall,
         "samples_per_s": epoch_rates,
         "val_ap": last_val,
+        "label_ties": args.label_ties,
         "out": out,
     });
     eprintln!(

@@ -76,7 +76,11 @@ pub struct PlannerConfig {
     pub joint_margin: f64,
     /// The robot must keep this far from obstacles, metres.
     pub collision_margin: f64,
-    /// Voxel size of the scene cloud, metres.
+    /// Voxel size of the scene cloud, metres (each occupied voxel is checked as a ball
+    /// of radius `voxel / 2`). 5 mm since 2026-12-24 (1 cm before): on the 303-episode
+    /// pick benchmark it turned approach collisions into picks for every detector
+    /// measured (TOGNet 228 → 234, target-antipodal 209 → 222), for ~0.1 s more planning
+    /// an episode.
     pub voxel: f64,
     /// Scene points this close to the target's count as the target (the mask's
     /// boundary misses a ring of the object's pixels), metres.
@@ -120,7 +124,7 @@ impl Default for PlannerConfig {
             transit_resolution: 0.02,
             joint_margin: 0.01,
             collision_margin: 0.003,
-            voxel: 0.01,
+            voxel: 0.005,
             target_dilation: 0.01,
             box_tolerance: 0.005,
             velocity_scale: 0.5,

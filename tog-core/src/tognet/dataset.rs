@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use super::centers::{CenterParams, graspable_heatmap, sample_centers};
 use super::representation::{
-    ANCHORS_PER_AXIS, LocalGrasp, OrientationAnchors, THETA_BINS, encode, theta_to_bin,
+    ANCHORS_PER_AXIS, LocalGrasp, OrientationAnchors, THETA_BINS, encode, rotation_of, theta_to_bin,
 };
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
@@ -43,9 +43,17 @@ pub const LABEL_COLS: usize = 8;
 
 /// The same grasp (same contact line) at graspnet depth [`GRASP_DEPTH`].
 pub fn at_grasp_depth(g: &Grasp) -> Grasp {
+    at_depth(g, GRASP_DEPTH)
+}
+
+/// The same grasp (same contact line, `t + depth · approach`: the fingertips stay where
+/// they are) at graspnet depth `depth`. The grasp point moves back along the approach by
+/// the change of depth; for graspnet's gripper model, whose palm is 2 cm behind the grasp
+/// point, the fingers grow by as much.
+pub fn at_depth(g: &Grasp, depth: f64) -> Grasp {
     let mut out = *g;
-    out.translation += (g.depth - GRASP_DEPTH) * g.approach();
-    out.depth = GRASP_DEPTH;
+    out.translation += (g.depth - depth) * g.approach();
+    out.depth = depth;
     out
 }
 
@@ -192,6 +200,50 @@ pub struct HeadTargets {
     pub anchor_mask: Vec<f32>,
 }
 
+/// Which of a cell's equally scored labels gives the cell's position target.
+///
+/// The shards keep graspnet's label order, in which the depth runs fastest, so the first
+/// of a grasp point's equally scored labels is its shallowest: after the move to
+/// [`GRASP_DEPTH`] its grasp point lies farthest back along the approach, and the fingers
+/// overlap the object least. Not in the paper.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LabelTies {
+    /// The first in the shard's order (the shipped weights were trained so).
+    #[default]
+    First,
+    /// The one whose grasp point lies farthest along its own approach from the region
+    /// centre (`Δt · approach` largest): the fingertips deepest.
+    Deepest,
+}
+
+impl std::fmt::Display for LabelTies {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::First => "first",
+            Self::Deepest => "deepest",
+        })
+    }
+}
+
+impl std::str::FromStr for LabelTies {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "first" => Ok(Self::First),
+            "deepest" => Ok(Self::Deepest),
+            other => Err(Error::invalid_argument(
+                "label ties",
+                format!("expected `first` or `deepest`, got `{other}`"),
+            )),
+        }
+    }
+}
+
+/// Scores closer than this are equal for [`LabelTies`] (the shards store them as f32;
+/// graspnet's scores are `1.1 − μ` with μ in steps of 0.1).
+const SCORE_TIE: f64 = 1e-6;
+
 /// σ of the anchors' soft labels, radians (half the initial anchor spacing, 12.9°).
 pub const ANCHOR_SIGMA: f64 = std::f64::consts::PI / 14.0;
 
@@ -205,8 +257,19 @@ impl HeadTargets {
     pub const CELLS: usize = THETA_BINS * NUM_ANCHORS;
 
     /// The targets of a region with `labels`, for the model's `anchors` and largest
-    /// offset `max_offset` (metres; the offsets are regressed as `Δt / max_offset`).
+    /// offset `max_offset` (metres; the offsets are regressed as `Δt / max_offset`); ties
+    /// between a cell's best labels go to the first ([`LabelTies::First`]).
     pub fn encode(labels: &[RegionLabel], anchors: &OrientationAnchors, max_offset: f64) -> Self {
+        Self::encode_with(labels, anchors, max_offset, LabelTies::First)
+    }
+
+    /// [`HeadTargets::encode`] with the choice between a cell's equally scored labels.
+    pub fn encode_with(
+        labels: &[RegionLabel],
+        anchors: &OrientationAnchors,
+        max_offset: f64,
+        ties: LabelTies,
+    ) -> Self {
         let mut t = Self {
             theta_dist: [0.0; THETA_BINS],
             theta_residual: [0.0; THETA_BINS],
@@ -227,6 +290,7 @@ impl HeadTargets {
         let mut weight = [0.0f64; THETA_BINS];
         let mut residual = [0.0f64; THETA_BINS];
         let mut best_score = vec![f64::NEG_INFINITY; Self::CELLS];
+        let mut best_reach = vec![f64::NEG_INFINITY; Self::CELLS];
         let two_s2 = 2.0 * ANCHOR_SIGMA * ANCHOR_SIGMA;
         for l in labels {
             let g = &l.grasp;
@@ -242,8 +306,20 @@ impl HeadTargets {
                 t.anchor_soft[cell] = t.anchor_soft[cell].max(soft);
             }
             let cell = bin * NUM_ANCHORS + anchors.index_of(g.gamma, g.beta);
-            if l.score > best_score[cell] {
-                best_score[cell] = l.score;
+            let (better, reach) = match ties {
+                LabelTies::First => (l.score > best_score[cell], 0.0),
+                LabelTies::Deepest => {
+                    let approach = rotation_of(g.theta, g.beta, g.gamma).column(0).into_owned();
+                    let reach = g.offset.dot(&approach);
+                    let best = best_score[cell];
+                    let better = l.score > best + SCORE_TIE
+                        || (l.score >= best - SCORE_TIE && reach > best_reach[cell]);
+                    (better, reach)
+                }
+            };
+            if better {
+                best_score[cell] = best_score[cell].max(l.score);
+                best_reach[cell] = reach;
                 let o = g.offset / max_offset;
                 let width = g.width.max(1e-3) / WIDTH_SCALE;
                 t.anchor_reg[cell * 4..cell * 4 + 4].copy_from_slice(&[
@@ -574,6 +650,40 @@ mod tests {
             "soft label of the neighbour {near}"
         );
         assert!(t.anchor_soft[..2 * NUM_ANCHORS].iter().all(|&v| v == 0.0));
+    }
+
+    #[test]
+    fn ties_go_to_the_first_or_the_deepest_label() {
+        let anchors = OrientationAnchors::default();
+        let (g, b) = anchors.angles(24).expect("anchor");
+        let theta = bin_to_theta(1, 0.0);
+        let approach = rotation_of(theta, b, g).column(0).into_owned();
+        let shallow = label(approach * -0.01, theta, b, g, 0.9);
+        let deep = label(approach * 0.01, theta, b, g, 0.9);
+        let deeper_but_worse = label(approach * 0.015, theta, b, g, 0.8);
+        let labels = [shallow, deep, deeper_but_worse];
+        let cell = NUM_ANCHORS + 24;
+        let z = |t: &HeadTargets| {
+            let r = &t.anchor_reg[cell * 4..cell * 4 + 3];
+            Vector3::new(f64::from(r[0]), f64::from(r[1]), f64::from(r[2])) * MAX_OFFSET
+        };
+        let first = HeadTargets::encode(&labels, &anchors, MAX_OFFSET);
+        assert_eq!(
+            first,
+            HeadTargets::encode_with(&labels, &anchors, MAX_OFFSET, LabelTies::First)
+        );
+        assert_relative_eq!(z(&first).dot(&approach), -0.01, epsilon = 1e-6);
+        let deepest = HeadTargets::encode_with(&labels, &anchors, MAX_OFFSET, LabelTies::Deepest);
+        assert_relative_eq!(z(&deepest).dot(&approach), 0.01, epsilon = 1e-6);
+        // only the position target differs
+        assert_eq!(first.theta_dist, deepest.theta_dist);
+        assert_eq!(first.anchor_soft, deepest.anchor_soft);
+        assert_eq!(first.anchor_mask, deepest.anchor_mask);
+        assert_eq!(
+            "deepest".parse::<LabelTies>().expect("parse"),
+            LabelTies::Deepest
+        );
+        assert!("deep".parse::<LabelTies>().is_err());
     }
 
     #[test]

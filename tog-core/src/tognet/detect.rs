@@ -11,7 +11,7 @@ use std::ops::ControlFlow;
 use nalgebra::Point3;
 use serde::{Deserialize, Serialize};
 
-use super::dataset::{GRASP_DEPTH, NUM_ANCHORS, WIDTH_SCALE};
+use super::dataset::{GRASP_DEPTH, NUM_ANCHORS, WIDTH_SCALE, at_depth};
 use super::net::TogNetConfig;
 use super::representation::{LocalGrasp, THETA_BINS, bin_to_theta, decode};
 use super::weights::{RegionPredictions, TogNet};
@@ -67,6 +67,15 @@ pub struct TogNetDetectorConfig {
     /// labels in graspnet's order, where the depth runs fastest: a grasp's shallowest.
     /// Not in the paper.
     pub push_deeper: f64,
+    /// The graspnet depth the returned grasps are written with, their contact lines kept
+    /// (see [`at_depth`]), metres in `[0.005, 0.05]`. The network decodes every grasp at
+    /// [`GRASP_DEPTH`] (its training labels were moved there with their fingertips
+    /// kept), and TOGNet's filter, fit and NMS work there. Only a consumer of graspnet's
+    /// gripper model (fingers from 2 cm behind the grasp point to `depth` past it: the AP
+    /// evaluation) sees the difference; [`GripperModel`], the planner and the simulator
+    /// place the fingertips at `t + depth · approach` and the rest of the hand by them.
+    /// Not in the paper.
+    pub output_depth: f64,
 }
 
 /// Step of [`TogNetDetectorConfig::push_deeper`], metres.
@@ -84,6 +93,7 @@ impl Default for TogNetDetectorConfig {
             max_grasps: 50,
             fit_width: Some(0.01),
             push_deeper: 0.0,
+            output_depth: GRASP_DEPTH,
         }
     }
 }
@@ -311,15 +321,18 @@ impl TogNetDetector {
                 ),
             ));
         }
-        if !(config.push_deeper.is_finite() && (0.0..=0.05).contains(&config.push_deeper)) {
-            return Err(Error::invalid_argument(
-                "tognet detector config",
-                format!(
-                    "push_deeper must be in [0, 0.05] m, got {}",
-                    config.push_deeper
-                ),
-            ));
-        }
+        let in_range = |name: &str, value: f64, lo: f64, hi: f64| {
+            if value.is_finite() && (lo..=hi).contains(&value) {
+                Ok(())
+            } else {
+                Err(Error::invalid_argument(
+                    "tognet detector config",
+                    format!("{name} must be in [{lo}, {hi}] m, got {value}"),
+                ))
+            }
+        };
+        in_range("push_deeper", config.push_deeper, 0.0, 0.05)?;
+        in_range("output_depth", config.output_depth, 0.005, 0.05)?;
         if !(config.context.is_finite() && config.context >= 0.0) {
             return Err(Error::invalid_argument(
                 "tognet detector config",
@@ -539,7 +552,14 @@ impl GraspDetector for TogNetDetector {
                 .nms(&self.config.nms);
         }
         grasps.sort_by_score();
-        Ok(grasps.top_k(self.config.max_grasps))
+        let mut out = grasps.top_k(self.config.max_grasps);
+        if self.config.output_depth != GRASP_DEPTH {
+            out = out
+                .iter()
+                .map(|g| at_depth(g, self.config.output_depth))
+                .collect();
+        }
+        Ok(out)
     }
 }
 
@@ -739,18 +759,63 @@ mod tests {
         assert_eq!(only, vec![g]);
     }
 
+    /// `config` must be refused with an error that names `field`.
+    fn assert_refused(config: TogNetDetectorConfig, field: &str) {
+        let err = TogNetDetector::new(TogNet::pretrained().expect("shipped weights"), config)
+            .expect_err("out of range");
+        assert!(err.to_string().contains(field), "{err}");
+    }
+
     #[test]
     fn push_deeper_out_of_range_is_refused() {
         for bad in [-0.005, 0.06, f64::NAN] {
-            let err = TogNetDetector::new(
+            let config = TogNetDetectorConfig {
+                push_deeper: bad,
+                ..TogNetDetectorConfig::default()
+            };
+            assert_refused(config, "push_deeper");
+        }
+    }
+
+    #[cfg(feature = "conformance")]
+    #[test]
+    fn output_depth_keeps_the_contact_lines_and_refuses_bad_values() {
+        use approx::assert_relative_eq;
+        let scene = crate::conformance::fixture::fixture_scene();
+        let run = |output_depth: f64| {
+            TogNetDetector::new(
                 TogNet::pretrained().expect("shipped weights"),
                 TogNetDetectorConfig {
-                    push_deeper: bad,
+                    output_depth,
                     ..TogNetDetectorConfig::default()
                 },
             )
-            .expect_err("out of range");
-            assert!(err.to_string().contains("push_deeper"), "{err}");
+            .expect("detector")
+            .detect(&scene.frame, &scene.target)
+            .expect("detect")
+        };
+        let (at_2, at_4) = (run(GRASP_DEPTH), run(0.04));
+        assert!(!at_2.is_empty());
+        assert_eq!(at_2.len(), at_4.len());
+        for (a, b) in at_2.iter().zip(at_4.iter()) {
+            assert_eq!(b.depth, 0.04);
+            assert_relative_eq!(a.contact_center(), b.contact_center(), epsilon = 1e-12);
+            assert_relative_eq!(
+                a.translation - b.translation,
+                0.02 * a.approach(),
+                epsilon = 1e-12
+            );
+            assert_eq!(
+                (a.score, a.width, a.rotation),
+                (b.score, b.width, b.rotation)
+            );
+        }
+        for bad in [0.0, 0.06, f64::NAN] {
+            let config = TogNetDetectorConfig {
+                output_depth: bad,
+                ..TogNetDetectorConfig::default()
+            };
+            assert_refused(config, "output_depth");
         }
     }
 
