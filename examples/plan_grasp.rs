@@ -85,7 +85,15 @@ fn plot(traj: &JointTrajectory, path: &std::path::Path) -> Result<()> {
     let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
     let end = traj.points.last().map_or(1.0, |p| p.time).max(1e-6);
     let x = |time: f64| l + ((time / end) * (r - l) as f64) as i64;
-    let (lo, hi) = (-3.5f64, 3.5f64);
+    // ±3.5 rad, widened to whole radians where an arm joint goes beyond
+    let arm = traj.joint_names.len().min(6);
+    let (lo, hi) = traj
+        .points
+        .iter()
+        .flat_map(|p| p.positions.iter().take(arm))
+        .fold((-3.5f64, 3.5f64), |(lo, hi), &v| {
+            (lo.min((v - 0.2).floor()), hi.max((v + 0.2).ceil()))
+        });
     let y = |v: f64| b - (((v - lo) / (hi - lo)).clamp(0.0, 1.0) * (b - t) as f64) as i64;
     let yw = |mm: f64| b - ((mm / 90.0).clamp(0.0, 1.0) * (b - t) as f64) as i64;
     // phase bands
@@ -126,7 +134,7 @@ fn plot(traj: &JointTrajectory, path: &std::path::Path) -> Result<()> {
         }
     };
     // axes and grid
-    for v in [-3.0, -2.0, -1.0, 0.0, 1.0, 2.0, 3.0] {
+    for v in (lo.ceil() as i64..=hi.floor() as i64).map(|v| v as f64) {
         line(&mut img, (l, y(v)), (r, y(v)), [215, 215, 215]);
         common::draw_text(&mut img, 20, y(v) - 4, &format!("{v:+.0}"), [0, 0, 0], 1);
     }
@@ -164,7 +172,6 @@ fn plot(traj: &JointTrajectory, path: &std::path::Path) -> Result<()> {
         [148, 103, 189],
         [23, 190, 207],
     ];
-    let arm = traj.joint_names.len().min(6);
     for (j, colour) in colours.iter().enumerate().take(arm) {
         for w2 in traj.points.windows(2) {
             line(
