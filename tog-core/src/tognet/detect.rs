@@ -552,14 +552,12 @@ impl GraspDetector for TogNetDetector {
                 .nms(&self.config.nms);
         }
         grasps.sort_by_score();
-        let mut out = grasps.top_k(self.config.max_grasps);
-        if self.config.output_depth != GRASP_DEPTH {
-            out = out
-                .iter()
-                .map(|g| at_depth(g, self.config.output_depth))
-                .collect();
-        }
-        Ok(out)
+        // at the default depth this moves nothing
+        Ok(grasps
+            .top_k(self.config.max_grasps)
+            .iter()
+            .map(|g| at_depth(g, self.config.output_depth))
+            .collect())
     }
 }
 
