@@ -421,7 +421,8 @@ fn episode(
 
 /// Logs (at debug) the executed grasp and the target's observed points in its frame:
 /// how many lie between the jaws, their middle and extent across the jaws, their top
-/// along the approach; and how the fingers ended. Tells why a pick missed.
+/// along the approach, their extent across the jaws slice by slice along the approach;
+/// and how the fingers ended. Tells why a pick missed.
 fn log_executed(
     frame: &tog::core::RgbdFrame,
     target: &Target,
@@ -448,12 +449,38 @@ fn log_executed(
             (a.min(q.y), b.max(q.y))
         });
     let xmin = inside.iter().map(|q| q.x).fold(f64::INFINITY, f64::min);
+    // the target's extent across the jaws in 2 mm slices along the approach, from the
+    // fingers' base to 3 cm past the fingertips (what TOGNet's fit_depth reads)
+    let (lo, hi) = (closing.center.x - closing.half_extents.x, g.depth + 0.03);
+    let mut slices = vec![(f64::INFINITY, f64::NEG_INFINITY); ((hi - lo) / 0.002).ceil() as usize];
+    for q in &local {
+        if q.x >= lo
+            && q.x < hi
+            && q.y.abs() < closing.half_extents.y
+            && q.z.abs() < closing.half_extents.z
+        {
+            let s = &mut slices[((q.x - lo) / 0.002) as usize];
+            *s = (s.0.min(q.y), s.1.max(q.y));
+        }
+    }
+    let extents_mm: Vec<i64> = slices
+        .iter()
+        .map(|&(a, b)| {
+            if b > a {
+                (1e3 * (b - a)).round() as i64
+            } else {
+                0
+            }
+        })
+        .collect();
     tracing::debug!(
         target_points = local.len(),
         between_jaws = inside.len(),
         y_mid_mm = 1e3 * (ymin + ymax) / 2.0,
         y_span_mm = 1e3 * (ymax - ymin),
         top_x_mm = 1e3 * xmin,
+        extents_from_mm = 1e3 * lo,
+        extents_mm = ?extents_mm,
         "target in the grasp frame"
     );
     let tilt = gb.approach().angle(&-Vector3::z()).to_degrees();

@@ -4,7 +4,9 @@
 //! each opening narrowed to the target's observed points between the jaws
 //! ([`fit_width`], not in the paper), then the gripper collision filter against the scene
 //! around the target (optionally keeping each grasp's deepest free variant,
-//! [`TogNetDetectorConfig::push_deeper`], not in the paper), NMS, and the top N.
+//! [`TogNetDetectorConfig::push_deeper`], not in the paper), NMS, each kept grasp moved
+//! deeper where its fingertips stop short of the target's widest section
+//! ([`TogNetDetectorConfig::fit_depth`], not in the paper), and the top N.
 
 use std::ops::ControlFlow;
 
@@ -22,7 +24,7 @@ use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::grasp::{Grasp, GraspSet};
 use crate::gripper::{GripperBox, GripperModel};
-use crate::nms::NmsParams;
+use crate::nms::{NmsParams, nms_indices};
 use crate::patch::crop_patches;
 use crate::plane::{PlaneParams, fit_dominant_plane};
 use crate::sampling::sample_region_centres;
@@ -67,6 +69,18 @@ pub struct TogNetDetectorConfig {
     /// labels in graspnet's order, where the depth runs fastest: a grasp's shallowest.
     /// Not in the paper.
     pub push_deeper: f64,
+    /// After NMS, moves each kept grasp along its approach until its fingertips reach this
+    /// far past the target's widest section across its jaws (from its observed points;
+    /// see [`FIT_SLICE`]), in [`PUSH_STEP`] steps and at most [`MAX_FIT_PUSH`], its width
+    /// fitted again there (`fit_width`); with the collision filter the deepest free of
+    /// its variants from there back to its kept pose is returned (where
+    /// [`Self::push_deeper`] pushes every candidate as far as it is free, needed or not);
+    /// without the filter it moves all the way. `None` keeps the decoded depth.
+    ///
+    /// Default `Some(0.01)`: on the pick benchmark's 303 episodes (ground-truth masks)
+    /// it turned 234 picks into 246 (misses 47 → 34), for −0.11 test AP (55.31 → 55.20)
+    /// and ~1 ms a target. Not in the paper.
+    pub fit_depth: Option<f64>,
     /// The graspnet depth the returned grasps are written with, their contact lines kept
     /// (see [`at_depth`]), metres in `[0.005, 0.05]`. The network decodes every grasp at
     /// [`GRASP_DEPTH`] (its training labels were moved there with their fingertips
@@ -81,6 +95,9 @@ pub struct TogNetDetectorConfig {
 /// Step of [`TogNetDetectorConfig::push_deeper`], metres.
 pub const PUSH_STEP: f64 = 0.005;
 
+/// The farthest [`TogNetDetectorConfig::fit_depth`] moves a grasp, metres.
+pub const MAX_FIT_PUSH: f64 = 0.03;
+
 impl Default for TogNetDetectorConfig {
     fn default() -> Self {
         Self {
@@ -93,6 +110,7 @@ impl Default for TogNetDetectorConfig {
             max_grasps: 50,
             fit_width: Some(0.01),
             push_deeper: 0.0,
+            fit_depth: Some(0.01),
             output_depth: GRASP_DEPTH,
         }
     }
@@ -218,6 +236,71 @@ fn fit_width_of(
     out
 }
 
+/// How far `g` must move along its approach for its fingertips to reach `margin` past the
+/// target's widest section across its jaws, rounded up to [`PUSH_STEP`] and at most
+/// [`MAX_FIT_PUSH`], metres; 0 when they already do or when fewer than `min_points` of
+/// `points` (the target's, indexed by [`fit_index`]) lie in the jaws' band.
+///
+/// The band is the space between the jaws at the grasp's width, from the fingers' base
+/// to [`MAX_FIT_PUSH`] past the fingertips, cut into [`FIT_SLICE`] slices along the
+/// approach; a slice's extent is the spread of its points across the jaws, and the
+/// widest section is the first slice reaching 90 % of the largest extent (the target's
+/// near face for a box, about its middle for a ball or a lying cylinder).
+///
+/// The network decodes every grasp at one depth, and its position targets took the
+/// shallowest of equally scored labels; on the pick benchmark the grasps that closed on
+/// nothing were shallow ones (their fingertips a median 21 mm past the target's near
+/// face against 28 mm for the successes): closing above a rounded object's widest
+/// section squeezes it out.
+fn fit_depth_push(
+    g: &Grasp,
+    points: &SpatialHash,
+    gripper: &GripperModel,
+    margin: f64,
+    min_points: usize,
+) -> f64 {
+    let closing = gripper.boxes(g.width, g.depth).closing;
+    let lo = closing.center.x - closing.half_extents.x;
+    let hi = g.depth + MAX_FIT_PUSH;
+    let band = GripperBox {
+        center: Point3::new((lo + hi) / 2.0, 0.0, 0.0),
+        half_extents: nalgebra::Vector3::new(
+            (hi - lo) / 2.0,
+            closing.half_extents.y,
+            closing.half_extents.z,
+        ),
+    };
+    let slices = ((hi - lo) / FIT_SLICE).ceil() as usize;
+    // per slice: least and greatest y, and the count
+    let mut spread = vec![(f64::INFINITY, f64::NEG_INFINITY, 0usize); slices];
+    let mut n = 0usize;
+    for_each_between_jaws(g, &band, points, |q| {
+        n += 1;
+        let s = &mut spread[(((q.x - lo) / FIT_SLICE) as usize).min(slices - 1)];
+        *s = (s.0.min(q.y), s.1.max(q.y), s.2 + 1);
+    });
+    if n < min_points.max(1) {
+        return 0.0;
+    }
+    let extent: Vec<f64> = spread
+        .iter()
+        .map(|&(a, b, k)| if k >= 2 { b - a } else { 0.0 })
+        .collect();
+    let widest = extent.iter().copied().fold(0.0, f64::max);
+    let Some(k) = extent.iter().position(|&e| e > 0.0 && e >= 0.9 * widest) else {
+        return 0.0;
+    };
+    let need = lo + (k as f64 + 0.5) * FIT_SLICE + margin - g.depth;
+    if need <= 0.0 {
+        return 0.0;
+    }
+    ((need / PUSH_STEP - 1e-9).ceil() * PUSH_STEP).min(MAX_FIT_PUSH)
+}
+
+/// Slice thickness of [`TogNetDetectorConfig::fit_depth`]'s sections, metres: the fit's
+/// voxel ([`FIT_VOXEL`]).
+pub const FIT_SLICE: f64 = FIT_VOXEL;
+
 /// Calls `f(q)` with the grasp-frame position `q` of every point of `points` inside
 /// `closing` placed by `g`, visiting only the index cells the placed box overlaps.
 fn for_each_between_jaws(
@@ -255,33 +338,50 @@ fn push_variants(g: Grasp, push: f64) -> impl Iterator<Item = Grasp> {
     })
 }
 
-/// What filtering `candidates` (each replaced by `free_variant`, or dropped when it has
-/// none) and then running greedy NMS keeps, at most `max` grasps, best first; cheaper:
-/// in score order, a candidate that a kept grasp already suppresses is dropped before
-/// `free_variant` runs on it when `same_pose` says its variant keeps its pose.
+/// What filtering `candidates` and then running greedy NMS keeps, at most `max` grasps,
+/// best first, each with its candidate's index: each candidate `g` is replaced by
+/// `free(v)` for the first of its `variants(g)` for which `free` gives one (dropped when
+/// none does), where `free` keeps the variant's pose (it may change the width) and every
+/// variant is one of [`push_variants`]`(g, max_push)`. Cheaper than filtering everything first: in score
+/// order, a candidate whose every possible variant a grasp already kept suppresses is
+/// dropped before `variants` runs, and a variant is not tested while every variant from
+/// it on is suppressed (whichever of them is free would be).
 fn free_nms(
     candidates: &[Grasp],
     nms: &NmsParams,
     max: usize,
-    same_pose: bool,
-    free_variant: impl Fn(&Grasp) -> Option<Grasp>,
-) -> Vec<Grasp> {
+    max_push: f64,
+    variants: impl Fn(&Grasp) -> Vec<Grasp>,
+    free: impl Fn(Grasp) -> Option<Grasp>,
+) -> Vec<(usize, Grasp)> {
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|&i, &j| candidates[j].score.total_cmp(&candidates[i].score));
-    let suppressed = |kept: &[Grasp], g: &Grasp| kept.iter().any(|k| nms.suppresses(k, g));
+    let suppressed =
+        |kept: &[(usize, Grasp)], g: &Grasp| kept.iter().any(|(_, k)| nms.suppresses(k, g));
     let mut kept = Vec::new();
     for i in order {
         if kept.len() == max {
             break;
         }
         let g = &candidates[i];
-        if same_pose && suppressed(&kept, g) {
+        if push_variants(*g, max_push).all(|v| suppressed(&kept, &v)) {
             continue;
         }
-        if let Some(v) = free_variant(g)
+        let vs = variants(g);
+        // from[k]: some variant from k on is not suppressed
+        let mut from = vec![false; vs.len() + 1];
+        for k in (0..vs.len()).rev() {
+            from[k] = from[k + 1] || !suppressed(&kept, &vs[k]);
+        }
+        let first_free = vs
+            .iter()
+            .enumerate()
+            .take_while(|&(k, _)| from[k])
+            .find_map(|(_, v)| free(*v));
+        if let Some(v) = first_free
             && !suppressed(&kept, &v)
         {
-            kept.push(v);
+            kept.push((i, v));
         }
     }
     kept
@@ -332,6 +432,9 @@ impl TogNetDetector {
             }
         };
         in_range("push_deeper", config.push_deeper, 0.0, 0.05)?;
+        if let Some(reach) = config.fit_depth {
+            in_range("fit_depth", reach, 0.0, 0.05)?;
+        }
         in_range("output_depth", config.output_depth, 0.005, 0.05)?;
         if !(config.context.is_finite() && config.context >= 0.0) {
             return Err(Error::invalid_argument(
@@ -492,21 +595,31 @@ impl GraspDetector for TogNetDetector {
             .config
             .collision
             .map_or_else(GripperModel::robotiq_2f85, |c| c.gripper);
-        let index = self.config.fit_width.map(|_| fit_index(cloud.points()));
+        let index = (self.config.fit_width.is_some() || self.config.fit_depth.is_some())
+            .then(|| fit_index(cloud.points()));
         let fit = |g: &Grasp| match (self.config.fit_width, &index) {
             (Some(margin), Some(index)) => fit_width_of(g, index, &gripper, margin, 3),
             _ => *g,
         };
-        // collisions before NMS: a cluster whose best member collides keeps its best
-        // free one (as the antipodal baselines do)
-        if let Some(filter) = filter {
-            let variants = |g: &Grasp| push_variants(*g, self.config.push_deeper).map(|v| fit(&v));
+        let push = self.config.push_deeper;
+        let candidates: Vec<Grasp> = grasps.iter().copied().collect();
+        // a variant that no narrowing can free is ruled out before fit_width runs (the
+        // same grasps come out, cheaper)
+        let free = |v: Grasp| match &filter {
+            Some(filter) if filter.rules_out_narrower(&v) => None,
+            Some(filter) => Some(fit(&v)).filter(|f| filter.is_free(f)),
+            None => Some(fit(&v)),
+        };
+        // what NMS keeps, with the index of its candidate; with the filter, collisions
+        // before NMS: a cluster whose best member collides keeps its best free one (as
+        // the antipodal baselines do)
+        let kept: Vec<(usize, Grasp)> = if let Some(filter) = &filter {
             // a second pass over every variant with the full report: its own target, so
             // that tracing the phases' spans does not turn it on (and time it)
             if tracing::enabled!(target: FILTER_REPORT, tracing::Level::DEBUG) {
-                let reports: Vec<_> = grasps
+                let reports: Vec<_> = candidates
                     .iter()
-                    .flat_map(variants)
+                    .flat_map(|g| push_variants(*g, push).map(|v| fit(&v)))
                     .map(|v| filter.check(&v))
                     .collect();
                 let count = |f: fn(&crate::CollisionReport) -> bool| {
@@ -514,7 +627,7 @@ impl GraspDetector for TogNetDetector {
                 };
                 tracing::debug!(
                     target: FILTER_REPORT,
-                    candidates = grasps.len(),
+                    candidates = candidates.len(),
                     variants = reports.len(),
                     free = count(|r| r.is_free()),
                     collides = count(|r| r.collides),
@@ -524,33 +637,41 @@ impl GraspDetector for TogNetDetector {
                     "collision filter"
                 );
             }
-            // a variant that no narrowing can free is ruled out before fit_width runs
-            // (the same grasps come out, cheaper)
-            let free = |v: Grasp| {
-                if filter.rules_out_narrower(&v) {
-                    return None;
-                }
-                Some(fit(&v)).filter(|f| filter.is_free(f))
-            };
-            // the deepest free variant of each, through NMS; without a push a variant
-            // has its candidate's pose (fit_width changes only the width)
-            let candidates: Vec<Grasp> = grasps.iter().copied().collect();
+            // the deepest free variant of each, through NMS (fit_width changes only the
+            // width)
             let _span = tracing::trace_span!("free_nms").entered();
-            grasps = free_nms(
+            free_nms(
                 &candidates,
                 &self.config.nms,
                 self.config.max_grasps,
-                self.config.push_deeper == 0.0,
-                |g| push_variants(*g, self.config.push_deeper).find_map(free),
+                push,
+                |g| push_variants(*g, push).collect(),
+                free,
             )
-            .into();
         } else {
-            grasps = grasps
-                .iter()
-                .map(fit)
-                .collect::<GraspSet>()
-                .nms(&self.config.nms);
-        }
+            let fitted: Vec<Grasp> = candidates.iter().map(fit).collect();
+            nms_indices(&fitted, &self.config.nms)
+                .into_iter()
+                .map(|i| (i, fitted[i]))
+                .collect()
+        };
+        // fit_depth on what NMS kept (a few dozen grasps, not every candidate): each
+        // moved as far as it needs, or to the deepest free of its variants back to its
+        // kept pose (free), its width fitted again from its decoded one
+        let mut grasps: GraspSet = kept
+            .into_iter()
+            .map(|(i, g)| match (self.config.fit_depth, &index) {
+                (Some(margin), Some(index)) => {
+                    let base = Grasp {
+                        width: candidates[i].width,
+                        ..g
+                    };
+                    let need = fit_depth_push(&base, index, &gripper, margin, 3);
+                    push_variants(base, need).find_map(free).unwrap_or(g)
+                }
+                _ => g,
+            })
+            .collect();
         grasps.sort_by_score();
         // at the default depth this moves nothing
         Ok(grasps
@@ -605,26 +726,42 @@ mod tests {
                     Some(g)
                 })
                 .collect();
-            // "free" on a fixed subset; the variant narrows the width, or also moves
-            // the grasp when the pose changes
+            // a candidate's variants: itself, or also moved two and four steps along its
+            // approach; "free" on a fixed subset of (candidate, depth), narrowing the
+            // width
             let moves = round % 2 == 1;
-            let variant = |g: &Grasp| {
-                (g.object_id % 3 != 0).then(|| {
-                    let mut v = *g;
-                    v.width = 0.04;
-                    if moves {
-                        v.translation += 0.01 * g.approach();
-                    }
-                    v
+            let variants = |g: &Grasp| -> Vec<Grasp> {
+                let steps = if moves { 2 } else { 0 };
+                (0..=steps)
+                    .rev()
+                    .map(|k| {
+                        let mut v = *g;
+                        v.translation += 2.0 * PUSH_STEP * f64::from(k) * g.approach();
+                        v.object_id = g.object_id * 3 + k;
+                        v
+                    })
+                    .collect()
+            };
+            let free = |v: Grasp| {
+                (v.object_id % 7 < 4).then(|| {
+                    let mut f = v;
+                    f.width = 0.04;
+                    f
                 })
             };
-            let filtered: Vec<Grasp> = candidates.iter().filter_map(variant).collect();
+            let filtered: Vec<Grasp> = candidates
+                .iter()
+                .filter_map(|g| variants(g).into_iter().find_map(free))
+                .collect();
             let mut reference: Vec<Grasp> = nms_indices(&filtered, &nms)
                 .into_iter()
                 .map(|i| filtered[i])
                 .collect();
             reference.truncate(7);
-            let got = free_nms(&candidates, &nms, 7, !moves, variant);
+            let got: Vec<Grasp> = free_nms(&candidates, &nms, 7, 4.0 * PUSH_STEP, variants, free)
+                .into_iter()
+                .map(|(_, g)| g)
+                .collect();
             assert_eq!(got, reference, "round {round}");
             assert!(!got.is_empty());
         }
@@ -755,6 +892,120 @@ mod tests {
         }
         let only: Vec<Grasp> = push_variants(g, 0.0).collect();
         assert_eq!(only, vec![g]);
+    }
+
+    #[test]
+    fn fit_depth_pushes_the_fingertips_past_the_widest_section() {
+        let gripper = GripperModel::robotiq_2f85();
+        // the grasp point at 0, the fingertips at 0.02 along +x, the jaws 6 cm apart;
+        // an object 2 cm across the jaws from x = 0 to `step`, 5 cm across from there
+        // to 0.05 (the band ends 3 cm past the fingertips)
+        let object = |step: f64| -> SpatialHash {
+            let mut points = Vec::new();
+            for i in 0..=50 {
+                let x = 0.001 * f64::from(i);
+                let half = if x < step { 0.01 } else { 0.025 };
+                for j in 0..=10 {
+                    points.push(Point3::new(
+                        x,
+                        -half + 2.0 * half * f64::from(j) / 10.0,
+                        0.0,
+                    ));
+                }
+            }
+            fit_index(&points)
+        };
+        let g = grasp(0.06);
+        let push = |step: f64, margin: f64| fit_depth_push(&g, &object(step), &gripper, margin, 3);
+        // widest from 17.5 mm on: 1 cm past it wants 7.5 mm more, a step and a half
+        // (the section is found to a slice), rounded up to two steps
+        assert!(
+            (push(0.0175, 0.01) - 0.01).abs() < 1e-12,
+            "{}",
+            push(0.0175, 0.01)
+        );
+        // the fingertips are already 7.5 mm past it
+        assert_eq!(push(0.0125, 0.0), 0.0);
+        // widest from the near face (a box): nothing to do at 1 cm
+        assert_eq!(push(0.0, 0.01), 0.0);
+        // widest 4.5 cm out: never more than MAX_FIT_PUSH
+        assert_eq!(push(0.045, 0.01), MAX_FIT_PUSH);
+        // too few points in the band: left alone
+        let sparse = fit_index(&[Point3::new(0.04, 0.02, 0.0), Point3::new(0.04, -0.02, 0.0)]);
+        assert_eq!(fit_depth_push(&g, &sparse, &gripper, 0.01, 3), 0.0);
+    }
+
+    #[cfg(feature = "conformance")]
+    #[test]
+    fn fit_depth_only_moves_grasps_along_their_approach_and_refuses_bad_values() {
+        let scene = crate::conformance::fixture::fixture_scene();
+        // no suppression, so that both runs return the same candidates in the same order
+        let nms = NmsParams {
+            translation: 0.0,
+            rotation: 0.0,
+            symmetric: false,
+        };
+        let detector = |fit_depth: Option<f64>, collision: Option<CollisionParams>| {
+            TogNetDetector::new(
+                TogNet::pretrained().expect("shipped weights"),
+                TogNetDetectorConfig {
+                    fit_depth,
+                    collision,
+                    nms,
+                    ..TogNetDetectorConfig::default()
+                },
+            )
+            .expect("detector")
+        };
+        let run = |fit_depth: Option<f64>, collision: Option<CollisionParams>| {
+            detector(fit_depth, collision)
+                .detect(&scene.frame, &scene.target)
+                .expect("detect")
+        };
+        // without the filter every grasp keeps its orientation and score and moves only
+        // along its approach, never back, by whole steps up to MAX_FIT_PUSH
+        let (plain, deep) = (run(None, None), run(Some(0.04), None));
+        assert!(!plain.is_empty());
+        assert_eq!(plain.len(), deep.len());
+        let mut moved = 0;
+        for (a, b) in plain.iter().zip(deep.iter()) {
+            assert_eq!(
+                (a.score, a.rotation, a.depth),
+                (b.score, b.rotation, b.depth)
+            );
+            let along = (b.translation - a.translation).dot(&a.approach());
+            let off = (b.translation - a.translation - along * a.approach()).norm();
+            assert!(off < 1e-12, "moved off the approach by {off}");
+            let steps = along / PUSH_STEP;
+            assert!(
+                (steps - steps.round()).abs() < 1e-9 && along >= 0.0,
+                "{along}"
+            );
+            assert!(along <= MAX_FIT_PUSH + 1e-12, "{along}");
+            moved += usize::from(along > 0.0);
+        }
+        assert!(
+            moved > 0,
+            "a 4 cm reach moved none of {} grasps",
+            plain.len()
+        );
+        // with the filter, every returned grasp is free
+        let params = CollisionParams::default();
+        let filtered = run(Some(0.04), Some(params));
+        assert!(!filtered.is_empty());
+        let centres = detector(None, None)
+            .region_centres(&scene.frame, &scene.target)
+            .expect("centres");
+        let filter =
+            TogNetDetector::collision_filter(&scene.frame, &centres, params, 0.15).expect("filter");
+        assert!(filtered.iter().all(|g| filter.is_free(g)));
+        for bad in [-0.01, 0.06, f64::NAN] {
+            let config = TogNetDetectorConfig {
+                fit_depth: Some(bad),
+                ..TogNetDetectorConfig::default()
+            };
+            assert_refused(config, "fit_depth");
+        }
     }
 
     /// `config` must be refused with an error that names `field`.

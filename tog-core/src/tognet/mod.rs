@@ -32,7 +32,8 @@ pub use representation::{LocalGrasp, OrientationAnchors, decode, encode};
 
 #[cfg(feature = "tognet")]
 pub use detect::{
-    FILTER_REPORT, PUSH_STEP, TogNetDetector, TogNetDetectorConfig, decode_regions, fit_width,
+    FILTER_REPORT, FIT_SLICE, MAX_FIT_PUSH, PUSH_STEP, TogNetDetector, TogNetDetectorConfig,
+    decode_regions, fit_width,
 };
 #[cfg(feature = "tognet")]
 pub use net::{StemKind, TogNetConfig, TogNetModel, TogNetOutput};
