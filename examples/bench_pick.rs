@@ -45,7 +45,7 @@ use anyhow::{Result, bail};
 use clap::Parser;
 use image::{Rgb, RgbImage};
 use tog::core::nalgebra::{Isometry3, Point3, Vector3};
-use tog::core::tognet::{TogNetDetector, TogNetDetectorConfig};
+use tog::core::tognet::{FIT_SLICE, MAX_FIT_PUSH, TogNetDetector, TogNetDetectorConfig};
 use tog::core::{
     AntipodalConfig, AntipodalDetector, CameraIntrinsics, Grasp, GraspDetector, GraspSet,
     GripperModel, PointCloud, Target,
@@ -449,17 +449,22 @@ fn log_executed(
             (a.min(q.y), b.max(q.y))
         });
     let xmin = inside.iter().map(|q| q.x).fold(f64::INFINITY, f64::min);
-    // the target's extent across the jaws in 2 mm slices along the approach, from the
-    // fingers' base to 3 cm past the fingertips (what TOGNet's fit_depth reads)
-    let (lo, hi) = (closing.center.x - closing.half_extents.x, g.depth + 0.03);
-    let mut slices = vec![(f64::INFINITY, f64::NEG_INFINITY); ((hi - lo) / 0.002).ceil() as usize];
+    // the target's extent across the jaws in FIT_SLICE slices along the approach, from
+    // the fingers' base to MAX_FIT_PUSH past the fingertips (the band TOGNet's fit_depth
+    // reads, here over every observed point)
+    let (lo, hi) = (
+        closing.center.x - closing.half_extents.x,
+        g.depth + MAX_FIT_PUSH,
+    );
+    let mut slices =
+        vec![(f64::INFINITY, f64::NEG_INFINITY); ((hi - lo) / FIT_SLICE).ceil() as usize];
     for q in &local {
         if q.x >= lo
             && q.x < hi
             && q.y.abs() < closing.half_extents.y
             && q.z.abs() < closing.half_extents.z
         {
-            let s = &mut slices[((q.x - lo) / 0.002) as usize];
+            let s = &mut slices[((q.x - lo) / FIT_SLICE) as usize];
             *s = (s.0.min(q.y), s.1.max(q.y));
         }
     }

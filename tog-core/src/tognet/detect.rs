@@ -327,11 +327,15 @@ fn for_each_between_jaws(
     );
 }
 
+/// Whole [`PUSH_STEP`]s in `push`: [`push_variants`] yields one more (`g` itself, last).
+fn push_steps(push: f64) -> usize {
+    (push / PUSH_STEP + 1e-9).floor() as usize
+}
+
 /// `g` moved `push`, then less in [`PUSH_STEP`] steps, down to `g` itself, along its
 /// approach: the variants [`TogNetDetectorConfig::push_deeper`] tries, deepest first.
 fn push_variants(g: Grasp, push: f64) -> impl Iterator<Item = Grasp> {
-    let steps = (push / PUSH_STEP + 1e-9).floor() as usize;
-    (0..=steps).rev().map(move |k| {
+    (0..=push_steps(push)).rev().map(move |k| {
         let mut v = g;
         v.translation += (k as f64 * PUSH_STEP) * g.approach();
         v
@@ -341,16 +345,14 @@ fn push_variants(g: Grasp, push: f64) -> impl Iterator<Item = Grasp> {
 /// What filtering `candidates` and then running greedy NMS keeps, at most `max` grasps,
 /// best first, each with its candidate's index: each candidate `g` is replaced by
 /// `free(v)` for the first of its `variants(g)` for which `free` gives one (dropped when
-/// none does), where `free` keeps the variant's pose (it may change the width) and every
-/// variant is one of [`push_variants`]`(g, max_push)`. Cheaper than filtering everything first: in score
-/// order, a candidate whose every possible variant a grasp already kept suppresses is
-/// dropped before `variants` runs, and a variant is not tested while every variant from
-/// it on is suppressed (whichever of them is free would be).
+/// none does), where `free` keeps the variant's pose (it may change the width). Cheaper
+/// than filtering everything first: in score order, a variant is not tested while every
+/// variant from it on is suppressed by a grasp already kept (whichever of them is free
+/// would be), so a candidate whose every variant is suppressed costs no test.
 fn free_nms(
     candidates: &[Grasp],
     nms: &NmsParams,
     max: usize,
-    max_push: f64,
     variants: impl Fn(&Grasp) -> Vec<Grasp>,
     free: impl Fn(Grasp) -> Option<Grasp>,
 ) -> Vec<(usize, Grasp)> {
@@ -363,11 +365,7 @@ fn free_nms(
         if kept.len() == max {
             break;
         }
-        let g = &candidates[i];
-        if push_variants(*g, max_push).all(|v| suppressed(&kept, &v)) {
-            continue;
-        }
-        let vs = variants(g);
+        let vs = variants(&candidates[i]);
         // from[k]: some variant from k on is not suppressed
         let mut from = vec![false; vs.len() + 1];
         for k in (0..vs.len()).rev() {
@@ -644,7 +642,6 @@ impl GraspDetector for TogNetDetector {
                 &candidates,
                 &self.config.nms,
                 self.config.max_grasps,
-                push,
                 |g| push_variants(*g, push).collect(),
                 free,
             )
@@ -656,8 +653,9 @@ impl GraspDetector for TogNetDetector {
                 .collect()
         };
         // fit_depth on what NMS kept (a few dozen grasps, not every candidate): each
-        // moved as far as it needs, or to the deepest free of its variants back to its
-        // kept pose (free), its width fitted again from its decoded one
+        // moved as far as it needs, or to the deepest free of its variants short of its
+        // kept pose, its width fitted again from its decoded one; else its kept pose
+        // (free: the last variant, not tested again)
         let mut grasps: GraspSet = kept
             .into_iter()
             .map(|(i, g)| match (self.config.fit_depth, &index) {
@@ -667,7 +665,10 @@ impl GraspDetector for TogNetDetector {
                         ..g
                     };
                     let need = fit_depth_push(&base, index, &gripper, margin, 3);
-                    push_variants(base, need).find_map(free).unwrap_or(g)
+                    push_variants(base, need)
+                        .take(push_steps(need))
+                        .find_map(free)
+                        .unwrap_or(g)
                 }
                 _ => g,
             })
@@ -758,7 +759,7 @@ mod tests {
                 .map(|i| filtered[i])
                 .collect();
             reference.truncate(7);
-            let got: Vec<Grasp> = free_nms(&candidates, &nms, 7, 4.0 * PUSH_STEP, variants, free)
+            let got: Vec<Grasp> = free_nms(&candidates, &nms, 7, variants, free)
                 .into_iter()
                 .map(|(_, g)| g)
                 .collect();
