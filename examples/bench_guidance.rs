@@ -34,6 +34,8 @@
 
 mod common;
 
+use common::MaskScore;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -105,6 +107,11 @@ struct Args {
 struct Tally {
     episodes: usize,
     correct: usize,
+    /// Sums over the episodes with a target (an error scores 0): the fraction of the
+    /// target mask's pixels on the intended object, and the mask's IoU with the
+    /// object's visible pixels.
+    precision: f64,
+    iou: f64,
     ms: f64,
     /// Episodes that ended in an error, by its kind.
     errors: BTreeMap<String, usize>,
@@ -113,13 +120,15 @@ struct Tally {
 }
 
 impl Tally {
-    fn add(&mut self, correct: bool, ms: f64) {
+    fn add(&mut self, score: MaskScore, ms: f64) {
         self.episodes += 1;
-        self.correct += usize::from(correct);
+        self.correct += usize::from(score.correct());
+        self.precision += score.precision;
+        self.iou += score.iou;
         self.ms += ms;
     }
     fn add_error(&mut self, e: &Error, ms: f64) {
-        self.add(false, ms);
+        self.add(MaskScore::default(), ms);
         let kind = format!("{e:?}")
             .split([' ', '{', '('])
             .next()
@@ -133,19 +142,20 @@ impl Tally {
     fn rate(&self) -> f64 {
         self.correct as f64 / self.episodes.max(1) as f64
     }
+    fn mean_precision(&self) -> f64 {
+        self.precision / self.episodes.max(1) as f64
+    }
+    fn mean_iou(&self) -> f64 {
+        self.iou / self.episodes.max(1) as f64
+    }
     fn ms_per_call(&self) -> f64 {
         self.ms / self.episodes.max(1) as f64
     }
 }
 
-/// At least half of the target's mask lies on object `id`.
-fn on_object(target: &Target, labels: &LabelImage, id: u16) -> bool {
-    let (mut on, mut all) = (0usize, 0usize);
-    for (u, v) in target.mask.pixels() {
-        all += 1;
-        on += usize::from(labels.get(u, v) == Some(id + 1));
-    }
-    all > 0 && 2 * on >= all
+/// How the target's mask matches object `id` in `labels`.
+fn on_object(target: &Target, labels: &LabelImage, id: u16) -> MaskScore {
+    MaskScore::of(&target.mask, labels, id)
 }
 
 fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
@@ -485,7 +495,7 @@ fn main() -> Result<()> {
             {
                 language_pic = Some(Picture {
                     rgb: frame.rgb().clone(),
-                    correct: on_object(target, labels, id),
+                    correct: on_object(target, labels, id).correct(),
                     target: target.clone(),
                     caption: format!("\"{text}\""),
                     landmarks: None,
@@ -567,8 +577,9 @@ fn main() -> Result<()> {
                 let t = tallies.entry("pointing-image").or_default();
                 match res {
                     Ok(target) => {
-                        let correct = on_object(&target, hlabels, s.id);
-                        t.add(correct, ms);
+                        let score = on_object(&target, hlabels, s.id);
+                        let correct = score.correct();
+                        t.add(score, ms);
                         if pointing_pic.as_ref().is_none_or(|p| !p.correct && correct) {
                             let ray = plugin.ray_from_hand(&hframe).ok().and_then(|(ray, _)| {
                                 let k = hframe.intrinsics();
@@ -622,6 +633,8 @@ fn main() -> Result<()> {
                         "modality": m,
                         "episodes": t.episodes,
                         "correct_rate": t.rate(),
+                        "mask_precision": t.mean_precision(),
+                        "mask_iou": t.mean_iou(),
                         "ms_per_call": t.ms_per_call(),
                     })
                 );
@@ -633,15 +646,17 @@ fn main() -> Result<()> {
             args.scenes, args.seed, args.click_noise_px, args.landmark_sigma_px
         );
         println!(
-            "{:<28} {:>8} {:>9} {:>11}  errors",
-            "modality", "episodes", "correct", "ms/call"
+            "{:<28} {:>8} {:>9} {:>10} {:>9} {:>11}  errors",
+            "modality", "episodes", "correct", "precision", "IoU", "ms/call"
         );
         for (name, t) in &rows {
             let errors: Vec<String> = t.errors.iter().map(|(k, n)| format!("{n}× {k}")).collect();
             println!(
-                "{name:<28} {:>8} {:>8.1}% {:>11.1}  {}",
+                "{name:<28} {:>8} {:>8.1}% {:>10.3} {:>9.3} {:>11.1}  {}",
                 t.episodes,
                 100.0 * t.rate(),
+                t.mean_precision(),
+                t.mean_iou(),
                 t.ms_per_call(),
                 errors.join("; ")
             );

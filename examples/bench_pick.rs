@@ -34,6 +34,13 @@
 //! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
 //! and any number of detector × guidance runs) per (detector, guidance, camera), prints a
 //! table and one JSON line per group, and draws them all in one chart.
+//! `--guidance-only` scores only the guidance: each target's mask against the object's
+//! visible pixels (mean precision and IoU, and how many masks are more than 10 % other
+//! pixels), without detecting, planning or executing:
+//!
+//! ```sh
+//! cargo run --release --example bench_pick -- --scenes 50 --seed 0 --guidance click --guidance-only
+//! ```
 
 mod common;
 
@@ -107,9 +114,43 @@ struct Args {
     /// benchmark's (the defaults with a 15 cm lift), e.g. `'{"voxel": 0.005}'`.
     #[arg(long, default_value = "{}")]
     planner_config: String,
+    /// Score only the guidance: each target's mask against the object's visible pixels
+    /// (precision, IoU, how many take in more than 10 % of other pixels), no picks.
+    #[arg(long)]
+    guidance_only: bool,
     /// Sum the JSON lines in these files instead of running (see the module docs).
     #[arg(long, num_args = 1..)]
     merge: Vec<PathBuf>,
+}
+
+/// `--guidance-only`'s sums over the targets.
+#[derive(Default)]
+struct GuidanceTally {
+    episodes: usize,
+    precision: f64,
+    iou: f64,
+    impure: usize,
+    failed: usize,
+}
+
+impl GuidanceTally {
+    /// Scores `target` (`None`: the guidance failed) against object `id`'s pixels.
+    fn add(&mut self, target: Option<&Target>, labels: &tog::core::LabelImage, id: u16) {
+        self.episodes += 1;
+        let Some(target) = target else {
+            self.failed += 1;
+            return;
+        };
+        if target.mask.count() == 0 {
+            self.failed += 1;
+            return;
+        }
+        let score = common::MaskScore::of(&target.mask, labels, id);
+        let precision = score.precision;
+        self.precision += precision;
+        self.iou += score.iou;
+        self.impure += usize::from(precision < 0.9);
+    }
 }
 
 const ORDER: [&str; 8] = [
@@ -615,6 +656,7 @@ fn main() -> Result<()> {
     // every rejection in the episodes that ended without a plan, by kind and stage
     let mut rejections: BTreeMap<String, usize> = BTreeMap::new();
     let mut grasps_total = 0usize;
+    let mut guidance_tally = GuidanceTally::default();
     let mut timing = Timing::default();
     let t0 = Instant::now();
     for k in scenes {
@@ -670,6 +712,10 @@ fn main() -> Result<()> {
                     ClickGuidance::default().locate(&frame, &Cue::pixel(f64::from(u), f64::from(v)))
                 }
             };
+            if args.guidance_only {
+                guidance_tally.add(target.as_ref().ok(), &out.labels, o.id);
+                continue;
+            }
             let class = match target {
                 // guidance that finds nothing leaves nothing to grasp
                 Err(e) => {
@@ -692,12 +738,34 @@ fn main() -> Result<()> {
                     }
                 }
             };
-            tracing::info!(seed, ?split, id = o.id, class, "episode");
+            tracing::info!(
+                seed,
+                ?split,
+                id = o.id,
+                category = o.category.as_str(),
+                class,
+                "episode"
+            );
             *classes.entry(class).or_default() += 1;
         }
         bar.inc(1);
     }
     bar.finish_and_clear();
+    if args.guidance_only {
+        let g = &guidance_tally;
+        let n = g.episodes.max(1) as f64;
+        println!(
+            "{} guidance on {} targets: mask precision {:.3}, IoU {:.3} (means, a failed \
+             locate scores 0); {} take in more than 10 % of other pixels, {} failed",
+            args.guidance,
+            g.episodes,
+            g.precision / n,
+            g.iou / n,
+            g.impure,
+            g.failed
+        );
+        return Ok(());
+    }
     let secs = t0.elapsed().as_secs_f64();
     let successes = classes.get("success").copied().unwrap_or(0);
     let rate = successes as f64 / episodes.max(1) as f64;

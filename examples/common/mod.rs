@@ -363,3 +363,35 @@ pub fn with_changes<T: serde::Serialize + serde::de::DeserializeOwned>(
     }
     serde_json::from_value(value).map_err(|e| bad(&e))
 }
+
+/// How a target's mask matches one object's visible pixels.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct MaskScore {
+    /// Fraction of the mask's pixels on the object (0 for an empty mask).
+    pub precision: f64,
+    /// Intersection over union with the object's visible pixels.
+    pub iou: f64,
+}
+
+impl MaskScore {
+    /// `mask` against object `id` of `labels` (the label image shows `id + 1`).
+    pub fn of(mask: &tog::core::Mask, labels: &tog::core::LabelImage, id: u16) -> Self {
+        let (mut on, mut all) = (0usize, 0usize);
+        for (u, v) in mask.pixels() {
+            all += 1;
+            on += usize::from(labels.get(u, v) == Some(id + 1));
+        }
+        if all == 0 {
+            return Self::default();
+        }
+        Self {
+            precision: on as f64 / all as f64,
+            iou: on as f64 / (all + labels.count_of(id) - on).max(1) as f64,
+        }
+    }
+
+    /// At least half of the mask lies on the object.
+    pub fn correct(&self) -> bool {
+        self.precision >= 0.5
+    }
+}

@@ -9,6 +9,18 @@
 //! within `max_radius` of the seed, and out of points the caller blocks (the support
 //! plane's inliers, so the crease where an object stands is cut even where normals
 //! blur across it).
+//!
+//! Two touching objects whose surfaces meet flush or at a convex edge pass both tests;
+//! a colour edge tells them apart. With [`SegmentParams::color_edge_deg`], neighbours
+//! whose colours, taken as RGB vectors, lie more than that angle apart are not
+//! connected. The angle ignores brightness: shading scales an albedo's RGB (in sRGB
+//! too, which is a power of linear light), so the faces of one box under different
+//! light stay a few degrees apart while, for example, tog-sim's yellow and orange lie
+//! 14.6° apart and red and pink 27.9°. Pixels darker than
+//! [`SegmentParams::color_min_norm`] skip the test: the sensor's noise swamps their
+//! hue. Two objects of the same colour, or of two greys, are still told apart only by
+//! depth and creases; and a textured object's printed edges cut it as well (set
+//! `color_edge_deg` to `None` for such scenes).
 
 use std::collections::VecDeque;
 
@@ -33,6 +45,12 @@ pub struct SegmentParams {
     pub normal_window: u32,
     /// Neighbours within this distance enter a normal, metres.
     pub normal_radius: f64,
+    /// Neighbours whose RGB vectors lie more than this apart are not connected (a colour
+    /// edge), degrees; `None` turns the test off.
+    pub color_edge_deg: Option<f64>,
+    /// Pixels whose RGB vector is shorter than this (0-255 per channel) skip the colour
+    /// test.
+    pub color_min_norm: f64,
 }
 
 impl Default for SegmentParams {
@@ -44,6 +62,8 @@ impl Default for SegmentParams {
             concave_tolerance: 0.1,
             normal_window: 2,
             normal_radius: 0.01,
+            color_edge_deg: Some(10.0),
+            color_min_norm: 50.0,
         }
     }
 }
@@ -65,6 +85,23 @@ pub fn grow_surface(
     let mut normal = |i: usize| -> Option<Unit<Vector3<f64>>> {
         *normals[i]
             .get_or_insert_with(|| cloud.normal_at(i, params.normal_window, params.normal_radius))
+    };
+    // the colour test on cos: |a||b| cos θ_max < a · b, for pixels bright enough
+    let colors = cloud.colors();
+    let cos_edge = params
+        .color_edge_deg
+        .map(|d| d.to_radians().cos())
+        .filter(|_| colors.len() == n);
+    let color_edge = |i: usize, j: usize| -> bool {
+        let Some(cos_edge) = cos_edge else {
+            return false;
+        };
+        let (a, b) = (colors[i].map(f64::from), colors[j].map(f64::from));
+        let norm = |c: [f64; 3]| (c[0] * c[0] + c[1] * c[1] + c[2] * c[2]).sqrt();
+        let (na, nb) = (norm(a), norm(b));
+        na >= params.color_min_norm
+            && nb >= params.color_min_norm
+            && a[0] * b[0] + a[1] * b[1] + a[2] * b[2] < cos_edge * na * nb
     };
     let mut visited = vec![false; n];
     let mut order = vec![seed];
@@ -109,6 +146,9 @@ pub fn grow_surface(
             {
                 continue;
             }
+            if color_edge(i, j) {
+                continue;
+            }
             visited[j] = true;
             order.push(j);
             queue.push_back(j);
@@ -126,4 +166,76 @@ pub fn mask_of(cloud: &PointCloud, indices: &[usize]) -> Mask {
         m.set(u, v, true);
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tog_core::{CameraIntrinsics, DepthImage, RgbImage, RgbdFrame};
+
+    /// A flat board 0.5 m in front of the camera, facing it, coloured by `color(u, v)`:
+    /// every neighbour is depth-continuous and no crease is concave, so only a colour
+    /// edge can split it.
+    fn board(color: impl Fn(u32, u32) -> [u8; 3]) -> PointCloud {
+        let (w, h) = (64, 48);
+        let rgb: Vec<u8> = (0..h)
+            .flat_map(|v| (0..w).map(move |u| (u, v)))
+            .flat_map(|(u, v)| color(u, v))
+            .collect();
+        let depth = DepthImage::new(w, h, vec![0.5; (w * h) as usize]).expect("sizes agree");
+        let k = CameraIntrinsics::new(600.0, 600.0, 32.0, 24.0, w, h).expect("valid intrinsics");
+        let frame = RgbdFrame::new(RgbImage::new(w, h, rgb).expect("sizes agree"), depth, k)
+            .expect("sizes agree");
+        PointCloud::from_frame(&frame)
+    }
+
+    fn grown(cloud: &PointCloud, params: &SegmentParams) -> usize {
+        let seed = cloud
+            .index_at(10, 24)
+            .expect("the board has depth everywhere");
+        grow_surface(cloud, seed, params, None).len()
+    }
+
+    #[test]
+    fn a_colour_edge_splits_flush_surfaces_and_shading_does_not() {
+        let all = 64 * 48;
+        // yellow and orange, tog-sim's closest pair of colours (14.6° apart), meeting
+        // flush at u = 32
+        let two = board(|u, _| {
+            if u < 32 {
+                [225, 200, 40]
+            } else {
+                [235, 120, 25]
+            }
+        });
+        let on = SegmentParams::default();
+        assert_eq!(
+            grown(&two, &on),
+            all / 2,
+            "the segment stops at the colour edge"
+        );
+        let off = SegmentParams {
+            color_edge_deg: None,
+            ..on
+        };
+        assert_eq!(
+            grown(&two, &off),
+            all,
+            "without the test the board is one segment"
+        );
+
+        // one albedo under shading from 0.35 to 1.1 across the board: one segment
+        let shaded = board(|u, _| {
+            let k = 0.35 + 0.75 * f64::from(u) / 63.0;
+            [200.0, 35.0, 35.0].map(|c: f64| (k * c).min(255.0) as u8)
+        });
+        assert_eq!(grown(&shaded, &on), all);
+
+        // pixels darker than color_min_norm skip the test (their hue is the sensor's
+        // noise): a dark red and a dark blue connect, the same colours lit do not
+        let dark = board(|u, _| if u < 32 { [30, 5, 5] } else { [5, 5, 30] });
+        assert_eq!(grown(&dark, &on), all);
+        let lit = board(|u, _| if u < 32 { [200, 35, 35] } else { [40, 70, 205] });
+        assert_eq!(grown(&lit, &on), all / 2);
+    }
 }

@@ -5,8 +5,9 @@
 //!    ([`Error::NoValidDepth`] when there is none), which gives the 3D click point.
 //! 2. The target mask is the surface segment grown from that point
 //!    ([`tog_guidance::segment`]): depth-continuous, stopping at the concave creases
-//!    where the object meets its neighbours, and kept off the support plane (the
-//!    dominant plane of the cloud, found by RANSAC) unless the click is on that plane.
+//!    where the object meets its neighbours and at colour edges (where two touching
+//!    objects meet flush), and kept off the support plane (the dominant plane of the
+//!    cloud, found by RANSAC) unless the click is on that plane.
 //! 3. Seeds are farthest-point samples of the segment's points within `seed_radius` of
 //!    the click point, the click point first, so TOGNet's patches stay near where the
 //!    person clicked.
