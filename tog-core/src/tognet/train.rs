@@ -302,7 +302,10 @@ mod tests {
         let w = LossWeights::default();
         let mut first = None;
         let mut last = 0.0;
-        for _ in 0..60 {
+        // 150 steps, not 60: burn's seed is global, so tests running beside this one may
+        // move its initialisation (a CI run failed here once), and at 60 steps 1 of 12 seeds (9) had not yet
+        // separated the two regions (150: 12 of 12)
+        for _ in 0..150 {
             let batch = make_batch(&shard, &targets, &idx, &device);
             let l = losses(&model.forward(batch.patches.clone()), &batch, &w);
             let v: f32 = l.total.clone().into_scalar();
