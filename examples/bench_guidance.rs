@@ -153,11 +153,6 @@ impl Tally {
     }
 }
 
-/// How the target's mask matches object `id` in `labels`.
-fn on_object(target: &Target, labels: &LabelImage, id: u16) -> MaskScore {
-    MaskScore::of(&target.mask, labels, id)
-}
-
 fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
     let t0 = Instant::now();
     let out = f();
@@ -472,7 +467,7 @@ fn main() -> Result<()> {
             let (res, ms) = timed(|| click.locate(&frame, &cue));
             let t = tallies.entry("click").or_default();
             match res {
-                Ok(target) => t.add(on_object(&target, labels, s.id), ms),
+                Ok(target) => t.add(MaskScore::of(&target.mask, labels, s.id), ms),
                 Err(e) => t.add_error(&e, ms),
             }
         }
@@ -485,7 +480,7 @@ fn main() -> Result<()> {
                 by_template.entry(kind).or_default(),
             ] {
                 match &res {
-                    Ok(target) => t.add(on_object(target, labels, id), ms),
+                    Ok(target) => t.add(MaskScore::of(&target.mask, labels, id), ms),
                     Err(e) => t.add_error(e, ms),
                 }
             }
@@ -495,7 +490,7 @@ fn main() -> Result<()> {
             {
                 language_pic = Some(Picture {
                     rgb: frame.rgb().clone(),
-                    correct: on_object(target, labels, id).correct(),
+                    correct: MaskScore::of(&target.mask, labels, id).correct(),
                     target: target.clone(),
                     caption: format!("\"{text}\""),
                     landmarks: None,
@@ -553,7 +548,7 @@ fn main() -> Result<()> {
                 let (res, ms) = timed(|| plugin.locate(&hframe, &Cue::Gesture));
                 let t = tallies.entry("pointing-keypoints").or_default();
                 match res {
-                    Ok(target) => t.add(on_object(&target, hlabels, s.id), ms),
+                    Ok(target) => t.add(MaskScore::of(&target.mask, hlabels, s.id), ms),
                     Err(e) => t.add_error(&e, ms),
                 }
             }
@@ -577,7 +572,7 @@ fn main() -> Result<()> {
                 let t = tallies.entry("pointing-image").or_default();
                 match res {
                     Ok(target) => {
-                        let score = on_object(&target, hlabels, s.id);
+                        let score = MaskScore::of(&target.mask, hlabels, s.id);
                         let correct = score.correct();
                         t.add(score, ms);
                         if pointing_pic.as_ref().is_none_or(|p| !p.correct && correct) {
