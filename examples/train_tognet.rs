@@ -23,16 +23,18 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Parser;
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use tog::core::burn::module::Module;
 use tog::core::burn::optim::{AdamWConfig, GradientsParams};
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
+use tog::core::tognet::augment::PatchSymmetry;
 use tog::core::tognet::dataset::{HeadTargets, LabelTies, RegionShard};
 use tog::core::tognet::train::{
-    LOSS_TERMS, LossWeights, load_checkpoint, losses, make_batch, refine_anchors, save_checkpoint,
+    LOSS_TERMS, LossWeights, load_checkpoint, losses, make_augmented_batch, make_batch,
+    refine_anchors, save_checkpoint,
 };
 use tog::core::tognet::{
     StemKind, TogNet, TogNetConfig, TogNetDetector, TogNetDetectorConfig, TogNetModel,
@@ -96,6 +98,11 @@ struct Args {
     /// farthest along its approach). Not in the paper.
     #[arg(long, default_value = "first")]
     label_ties: LabelTies,
+    /// Turn and mirror each sample by one of the patch's eight exact symmetries
+    /// (`tog_core::tognet::augment`), drawn per sample from the seed and the step.
+    /// Not in the paper.
+    #[arg(long)]
+    augment: bool,
     /// Scenes held out of training (comma-separated ids); their shards are skipped.
     #[arg(long, value_delimiter = ',')]
     val_scenes: Vec<u32>,
@@ -129,6 +136,9 @@ struct State {
     /// Absent in checkpoints written before the option existed, which used `first`.
     #[serde(default)]
     label_ties: LabelTies,
+    /// Absent in checkpoints written before the option existed, which did not augment.
+    #[serde(default)]
+    augment: bool,
 }
 
 fn scene_of(path: &Path) -> Option<u32> {
@@ -231,6 +241,14 @@ fn main() -> Result<()> {
             args.label_ties
         );
     }
+    if let Some(s) = &state
+        && s.augment != args.augment
+    {
+        bail!(
+            "--resume: the checkpoint was trained {} --augment",
+            if s.augment { "with" } else { "without" }
+        );
+    }
     let config = match &state {
         Some(s) => s.config.clone(),
         None => {
@@ -328,7 +346,27 @@ fn main() -> Result<()> {
             let lr =
                 1e-6 + 0.5 * (args.lr - 1e-6) * (1.0 + (std::f64::consts::PI * progress).cos());
             let idx = &order[b * args.batch..(b + 1) * args.batch];
-            let batch = make_batch(&shard, &targets, idx, &device);
+            let batch = if args.augment {
+                // the same draws whether or not the run was resumed
+                let mut srng = ChaCha8Rng::seed_from_u64(
+                    args.seed ^ (step as u64).wrapping_mul(0xa24b_aed4_963e_e407),
+                );
+                let syms: Vec<PatchSymmetry> = idx
+                    .iter()
+                    .map(|_| PatchSymmetry::ALL[srng.random_range(0..PatchSymmetry::ALL.len())])
+                    .collect();
+                make_augmented_batch(
+                    &shard,
+                    idx,
+                    &syms,
+                    &config.anchors,
+                    config.max_offset,
+                    args.label_ties,
+                    &device,
+                )?
+            } else {
+                make_batch(&shard, &targets, idx, &device)
+            };
             let out = model.forward(batch.patches.clone());
             let l = losses(&out, &batch, &weights);
             let total: f32 = l.total.clone().into_scalar();
@@ -376,6 +414,7 @@ fn main() -> Result<()> {
             samples,
             seed: args.seed,
             label_ties: args.label_ties,
+            augment: args.augment,
         };
         std::fs::write(ckpt.join("state.json"), serde_json::to_string_pretty(&st)?)?;
         let net = TogNet::new(&model, config.clone());

@@ -3,7 +3,8 @@
 //! Always available (no deep-learning dependency):
 //! - [`representation`]: the grasp representation `(Δt, θ, β, γ, w)` its heads predict;
 //! - [`centers`]: the region centres of its dataset (graspable-area heatmap, grid sampling);
-//! - [`dataset`]: region patches, their labels, the heads' targets and the on-disk shards.
+//! - [`dataset`]: region patches, their labels, the heads' targets and the on-disk shards;
+//! - [`augment`]: the eight exact symmetries of a patch and its labels, for training.
 //!
 //! With the `tognet` feature (on by default), on burn's pure-Rust CPU backend (`cuda`
 //! feature: NVIDIA GPUs):
@@ -12,6 +13,7 @@
 //! - [`train`]: anchors, batches and the loss for a training loop;
 //! - [`detect`]: [`TogNetDetector`], TOGNet as a [`crate::GraspDetector`].
 
+pub mod augment;
 pub mod centers;
 pub mod dataset;
 pub mod representation;

@@ -17,7 +17,8 @@ use burn::optim::ModuleOptimizer;
 use burn::prelude::{Device, Tensor, TensorData};
 use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
 
-use super::dataset::{HeadTargets, NUM_ANCHORS, RegionLabel, RegionShard};
+use super::augment::PatchSymmetry;
+use super::dataset::{HeadTargets, LabelTies, NUM_ANCHORS, RegionLabel, RegionShard};
 use super::net::{TogNetModel, TogNetOutput};
 use super::representation::{OrientationAnchors, THETA_BINS};
 use crate::error::{Error, Result};
@@ -138,15 +139,68 @@ pub fn make_batch(
     idx: &[usize],
     device: &Device,
 ) -> Batch {
-    let b = idx.len();
-    let s = shard.size;
+    assemble(
+        shard.size,
+        idx.iter().map(|&i| (shard.patch(i), &targets[i])),
+        device,
+    )
+}
+
+/// Like [`make_batch`], with patch `idx[k]` and its labels transformed by
+/// `symmetries[k]` ([`PatchSymmetry`]) and the targets encoded for `anchors` and
+/// `max_offset` (as [`HeadTargets::encode_with`]).
+///
+/// # Errors
+/// [`Error::InvalidArgument`] when `idx` and `symmetries` differ in length.
+pub fn make_augmented_batch(
+    shard: &RegionShard,
+    idx: &[usize],
+    symmetries: &[PatchSymmetry],
+    anchors: &OrientationAnchors,
+    max_offset: f64,
+    ties: LabelTies,
+    device: &Device,
+) -> Result<Batch> {
+    if idx.len() != symmetries.len() {
+        return Err(Error::invalid_argument(
+            "symmetries",
+            format!(
+                "one symmetry per patch is needed: {} patches, {} symmetries",
+                idx.len(),
+                symmetries.len()
+            ),
+        ));
+    }
+    let parts: Vec<(Vec<f32>, HeadTargets)> = idx
+        .iter()
+        .zip(symmetries)
+        .map(|(&i, sym)| {
+            let mut patch = Vec::new();
+            sym.apply_patch(shard.patch(i), shard.size, &mut patch);
+            let labels = sym.apply_labels(&shard.labels[i]);
+            let t = HeadTargets::encode_with(&labels, anchors, max_offset, ties);
+            (patch, t)
+        })
+        .collect();
+    Ok(assemble(
+        shard.size,
+        parts.iter().map(|(p, t)| (p.as_slice(), t)),
+        device,
+    ))
+}
+
+fn assemble<'a>(
+    s: usize,
+    parts: impl ExactSizeIterator<Item = (&'a [f32], &'a HeadTargets)>,
+    device: &Device,
+) -> Batch {
+    let b = parts.len();
     let mut x = Vec::with_capacity(b * PATCH_CHANNELS * s * s);
     let (mut td, mut tr, mut tm) = (Vec::new(), Vec::new(), Vec::new());
     let (mut soft, mut reg, mut mask) = (Vec::new(), Vec::new(), Vec::new());
     let mut labelled = 0;
-    for &i in idx {
-        x.extend_from_slice(shard.patch(i));
-        let t = &targets[i];
+    for (patch, t) in parts {
+        x.extend_from_slice(patch);
         td.extend_from_slice(&t.theta_dist);
         tr.extend_from_slice(&t.theta_residual);
         tm.extend_from_slice(&t.theta_mask);
