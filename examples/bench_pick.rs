@@ -147,6 +147,7 @@ impl GuidanceTally {
         }
         let score = common::MaskScore::of(&target.mask, labels, id);
         let precision = score.precision;
+        tracing::debug!(id, precision, iou = score.iou, "guidance scored");
         self.precision += precision;
         self.iou += score.iou;
         self.impure += usize::from(precision < 0.9);
@@ -713,6 +714,14 @@ fn main() -> Result<()> {
                 }
             };
             if args.guidance_only {
+                tracing::debug!(
+                    seed,
+                    id = o.id,
+                    category = o.category.as_str(),
+                    u,
+                    v,
+                    "target"
+                );
                 guidance_tally.add(target.as_ref().ok(), &out.labels, o.id);
                 continue;
             }
