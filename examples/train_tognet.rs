@@ -98,11 +98,12 @@ struct Args {
     /// farthest along its approach). Not in the paper.
     #[arg(long, default_value = "first")]
     label_ties: LabelTies,
-    /// Turn and mirror each sample by one of the patch's eight exact symmetries
-    /// (`tog_core::tognet::augment`), drawn per sample from the seed and the step.
-    /// Not in the paper.
-    #[arg(long)]
-    augment: bool,
+    /// Transform each sample by one of the patch's exact symmetries
+    /// (`tog_core::tognet::augment`), drawn per sample from the seed and the step: `none`,
+    /// `mirror` (the identity or `x → −x`, which keep a level camera's up direction) or
+    /// `all` (the eight quarter turns and mirrors). Not in the paper.
+    #[arg(long, default_value = "none")]
+    augment: Augment,
     /// Scenes held out of training (comma-separated ids); their shards are skipped.
     #[arg(long, value_delimiter = ',')]
     val_scenes: Vec<u32>,
@@ -124,6 +125,26 @@ struct Args {
     json: bool,
 }
 
+/// `--augment`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+enum Augment {
+    #[default]
+    None,
+    Mirror,
+    All,
+}
+
+impl Augment {
+    fn symmetries(self) -> Option<&'static [PatchSymmetry]> {
+        match self {
+            Self::None => None,
+            Self::Mirror => Some(&PatchSymmetry::UPRIGHT),
+            Self::All => Some(&PatchSymmetry::ALL),
+        }
+    }
+}
+
 /// What `<out>.ckpt/state.json` holds besides the model and optimiser.
 #[derive(Serialize, Deserialize)]
 struct State {
@@ -138,7 +159,7 @@ struct State {
     label_ties: LabelTies,
     /// Absent in checkpoints written before the option existed, which did not augment.
     #[serde(default)]
-    augment: bool,
+    augment: Augment,
 }
 
 fn scene_of(path: &Path) -> Option<u32> {
@@ -245,8 +266,9 @@ fn main() -> Result<()> {
         && s.augment != args.augment
     {
         bail!(
-            "--resume: the checkpoint was trained {} --augment",
-            if s.augment { "with" } else { "without" }
+            "--resume: the checkpoint was trained with --augment {}, not {}",
+            format!("{:?}", s.augment).to_lowercase(),
+            format!("{:?}", args.augment).to_lowercase()
         );
     }
     let config = match &state {
@@ -346,14 +368,14 @@ fn main() -> Result<()> {
             let lr =
                 1e-6 + 0.5 * (args.lr - 1e-6) * (1.0 + (std::f64::consts::PI * progress).cos());
             let idx = &order[b * args.batch..(b + 1) * args.batch];
-            let batch = if args.augment {
+            let batch = if let Some(set) = args.augment.symmetries() {
                 // the same draws whether or not the run was resumed
                 let mut srng = ChaCha8Rng::seed_from_u64(
                     args.seed ^ (step as u64).wrapping_mul(0xa24b_aed4_963e_e407),
                 );
                 let syms: Vec<PatchSymmetry> = idx
                     .iter()
-                    .map(|_| PatchSymmetry::ALL[srng.random_range(0..PatchSymmetry::ALL.len())])
+                    .map(|_| set[srng.random_range(0..set.len())])
                     .collect();
                 make_augmented_batch(
                     &shard,

@@ -7,7 +7,12 @@
 //!    ([`tog_guidance::segment`]): depth-continuous, stopping at the concave creases
 //!    where the object meets its neighbours and at colour edges (where two touching
 //!    objects meet flush), and kept off the support plane (the dominant plane of the
-//!    cloud, found by RANSAC) unless the click is on that plane.
+//!    cloud, found by RANSAC). A click within the plane's inlier distance is taken to
+//!    be on a level floor of an object when its image-connected patch of plane points
+//!    is small (under 5 % of them: a cup's or bowl's floor, cut off from the table by
+//!    the wall), which is then grown over; at an object's foot when a point off the
+//!    plane lies within 6 pixels, from which the segment then grows; and on the table
+//!    otherwise, whose segment is then the target.
 //! 3. Seeds are farthest-point samples of the segment's points within `seed_radius` of
 //!    the click point, the click point first, so TOGNet's patches stay near where the
 //!    person clicked.

@@ -15,6 +15,14 @@
 //! [`PatchSymmetry::ALL`] lists the eight; [`PatchSymmetry::apply_patch`] and
 //! [`PatchSymmetry::apply_label`] transform one sample. `train_tognet --augment` draws
 //! one per sample and step.
+//!
+//! Exact is not the same as useful: cameras that look at a table are rarely rolled. The
+//! data engine's and the benchmark's cameras keep their x axis horizontal (`look_at`),
+//! so the table's normal, and with it gravity and the side objects are grasped from,
+//! lies in the camera's y-z plane in every view. Only the identity and the mirror
+//! `x → −x` ([`PatchSymmetry::MIRROR_X`]) keep it there; a quarter turn or the mirror
+//! `y → −y` shows the network tables it never sees at test time.
+//! [`PatchSymmetry::UPRIGHT`] is that pair.
 
 use nalgebra::{Matrix3, Point3};
 
@@ -51,6 +59,14 @@ impl PatchSymmetry {
         Self::new(2, true),
         Self::new(3, true),
     ];
+
+    /// The mirror `x → −x` (the `y → −y` mirror turned by 180°): the one symmetry besides
+    /// the identity that keeps a level camera's up direction.
+    pub const MIRROR_X: Self = Self::new(2, true);
+
+    /// The symmetries that keep the camera's y-z plane (see the [module docs](self)):
+    /// the identity and [`Self::MIRROR_X`].
+    pub const UPRIGHT: [Self; 2] = [Self::IDENTITY, Self::MIRROR_X];
 
     /// `mirror` then `quarter_turns` (taken modulo 4) quarter turns.
     pub const fn new(quarter_turns: u8, mirror: bool) -> Self {
@@ -370,6 +386,10 @@ mod tests {
             assert!(ms[..k].iter().all(|o| o != m));
         }
         assert_eq!(PatchSymmetry::ALL[0], PatchSymmetry::IDENTITY);
+        assert_eq!(
+            PatchSymmetry::MIRROR_X.matrix(),
+            Matrix3::from_diagonal(&Vector3::new(-1.0, 1.0, 1.0))
+        );
     }
 
     #[test]
