@@ -278,30 +278,27 @@ mod tests {
             k,
         )
         .expect("valid");
-        // (u, v) → (u', v') and the transformed camera
-        let (w2, h2, k2, to): (
-            u32,
-            u32,
-            CameraIntrinsics,
-            Box<dyn Fn(u32, u32) -> (u32, u32)>,
-        ) = match (sym.quarter_turns, sym.mirror) {
-            // (x, y) → (−y, x): u' − cx' = −(v − cy), v' − cy' = u − cx
-            (1, false) => (
-                h,
-                w,
-                CameraIntrinsics::new(150.0, 150.0, f64::from(h - 1) - cy, cx, h, w)
-                    .expect("valid"),
-                Box::new(move |u, v| (h - 1 - v, u)),
-            ),
-            // (x, y) → (x, −y): v' − cy' = −(v − cy)
-            (0, true) => (
-                w,
-                h,
-                CameraIntrinsics::new(150.0, 150.0, cx, f64::from(h - 1) - cy, w, h)
-                    .expect("valid"),
-                Box::new(move |u, v| (u, h - 1 - v)),
-            ),
+        // the transformed camera, and where pixel (u, v) goes in it
+        let turned = match (sym.quarter_turns, sym.mirror) {
+            (1, false) => true,
+            (0, true) => false,
             _ => unreachable!("the test builds the two generators only"),
+        };
+        let (w2, h2, k2) = if turned {
+            // (x, y) → (−y, x): u' − cx' = −(v − cy), v' − cy' = u − cx
+            let k2 = CameraIntrinsics::new(150.0, 150.0, f64::from(h - 1) - cy, cx, h, w);
+            (h, w, k2.expect("valid"))
+        } else {
+            // (x, y) → (x, −y): v' − cy' = −(v − cy)
+            let k2 = CameraIntrinsics::new(150.0, 150.0, cx, f64::from(h - 1) - cy, w, h);
+            (w, h, k2.expect("valid"))
+        };
+        let to = |u: u32, v: u32| {
+            if turned {
+                (h - 1 - v, u)
+            } else {
+                (u, h - 1 - v)
+            }
         };
         let mut rgb2 = vec![0u8; rgb.len()];
         let mut depth2 = vec![0f32; depth.len()];
