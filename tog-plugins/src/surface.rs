@@ -35,8 +35,9 @@ pub(crate) struct SurfaceTarget<'a> {
     pub support_plane: Option<(Plane, f64)>,
 }
 
-/// Components of support-plane points smaller than this fraction of the largest are
-/// level surfaces of objects (a cup's floor), not the table.
+/// A point on the support plane whose image-connected component of plane points holds
+/// less than this fraction of all of them is on a level surface of an object (a cup's
+/// floor), not on the table.
 pub(crate) const TABLE_COMPONENT_FRACTION: f64 = 0.05;
 /// A point on the table this close (pixels) to a point off it is taken for the foot of
 /// an object, and the segment grows from that point.

@@ -176,19 +176,10 @@ mod tests {
     use crate::frame::RgbdFrame;
     use crate::images::{DepthImage, RgbImage};
     use crate::patch::{PatchParams, crop_patches};
-    use crate::tognet::representation::{LocalGrasp, MAX_OFFSET, decode};
+    use crate::tognet::representation::{MAX_OFFSET, decode};
 
     fn label(offset: Vector3<f64>, theta: f64, beta: f64, gamma: f64) -> RegionLabel {
-        RegionLabel {
-            grasp: LocalGrasp {
-                offset,
-                theta,
-                beta,
-                gamma,
-                width: 0.05,
-            },
-            score: 0.7,
-        }
+        crate::tognet::dataset::tests::label(offset, theta, beta, gamma, 0.7)
     }
 
     /// A patch whose pixels encode their own position: R = column, G = row, XY the

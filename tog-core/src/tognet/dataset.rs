@@ -574,12 +574,19 @@ impl RegionShard {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::tognet::representation::{MAX_OFFSET, bin_to_theta, rotation_of};
     use approx::assert_relative_eq;
 
-    fn label(offset: Vector3<f64>, theta: f64, beta: f64, gamma: f64, score: f64) -> RegionLabel {
+    /// A label of width 4 cm (also used by the augment tests).
+    pub(crate) fn label(
+        offset: Vector3<f64>,
+        theta: f64,
+        beta: f64,
+        gamma: f64,
+        score: f64,
+    ) -> RegionLabel {
         RegionLabel {
             grasp: LocalGrasp {
                 offset,

@@ -345,6 +345,42 @@ mod tests {
 
     /// A few optimiser steps must lower the loss and separate the two kinds of region.
     #[test]
+    fn an_augmented_batch_is_the_batch_of_the_transformed_samples() {
+        let config = tiny_config();
+        let (shard, targets) = toy_shard(&config);
+        let anchors = OrientationAnchors::default();
+        let max = crate::tognet::representation::MAX_OFFSET;
+        let idx: Vec<usize> = (0..8).collect();
+        let device = Device::flex();
+        let data = |b: &Batch| {
+            (
+                b.patches.clone().try_into_vec_as::<f32>().expect("f32"),
+                b.theta_dist.clone().try_into_vec_as::<f32>().expect("f32"),
+                b.anchor_reg.clone().try_into_vec_as::<f32>().expect("f32"),
+            )
+        };
+        let augmented = |syms: &[PatchSymmetry]| {
+            make_augmented_batch(&shard, &idx, syms, &anchors, max, LabelTies::First, &device)
+        };
+        let plain = make_batch(&shard, &targets, &idx, &device);
+        let same = augmented(&[PatchSymmetry::IDENTITY; 8]).expect("one symmetry a patch");
+        assert_eq!(data(&plain), data(&same));
+        assert_eq!(plain.labelled, same.labelled);
+        // a quarter turn moves the labels' θ bins (θ = ∓0.8 → ±0.77 rad) and offsets
+        let turned = augmented(&[PatchSymmetry::new(1, false); 8]).expect("one symmetry a patch");
+        let (_, dist, _) = data(&turned);
+        let (_, plain_dist, _) = data(&plain);
+        assert_ne!(dist, plain_dist);
+        for (k, l) in shard.labels.iter().enumerate() {
+            let t = PatchSymmetry::new(1, false).apply_labels(l);
+            let (bin, _) = crate::tognet::representation::theta_to_bin(t[0].grasp.theta);
+            assert_eq!(dist[k * THETA_BINS + bin], 1.0);
+        }
+        let err = augmented(&[PatchSymmetry::IDENTITY; 3]).expect_err("3 symmetries for 8 patches");
+        assert!(err.to_string().contains("8 patches, 3 symmetries"), "{err}");
+    }
+
+    #[test]
     fn a_few_steps_fit_a_toy_problem() {
         let config = tiny_config();
         let device = Device::flex().autodiff();
