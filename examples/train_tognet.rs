@@ -13,6 +13,8 @@
 //! - every epoch: a resumable checkpoint in `<out>.ckpt/` (`--resume` continues from it),
 //!   the weights exported to `<out>`, the target-oriented AP on the held-out scenes, and
 //!   the loss curves as `<out>.loss.csv` and `<out>.loss.png`;
+//! - `--data A B ...` trains on the shards of several folders together (e.g. the region
+//!   shards of two make_dataset seeds); the `--val-scenes` ids are left out of each;
 //! - `--label-ties first|deepest` picks which of a cell's equally scored labels its
 //!   position target takes (tog-core's README).
 
@@ -49,9 +51,11 @@ mod common;
 #[derive(Parser, Debug)]
 #[command(about = "Train TOGNet on region-focal shards")]
 struct Args {
-    /// Folder of `region_%04d.npz` shards.
-    #[arg(long, required_unless_present = "replot")]
-    data: Option<PathBuf>,
+    /// Folder of `region_%04d.npz` shards; several folders (`--data A B`, e.g. the
+    /// shards of two make_dataset seeds) are trained on together. The `--val-scenes`
+    /// ids are left out of every folder.
+    #[arg(long, num_args = 1.., required_unless_present = "replot")]
+    data: Vec<PathBuf>,
     /// Where the trained weights go (safetensors).
     #[arg(long, required_unless_present = "replot")]
     out: Option<PathBuf>,
@@ -170,19 +174,25 @@ fn scene_of(path: &Path) -> Option<u32> {
         .ok()
 }
 
-fn load_shards(dir: &Path, held_out: &BTreeSet<u32>) -> Result<RegionShard> {
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot list {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| scene_of(p).is_some_and(|s| !held_out.contains(&s)))
-        .filter(|p| p.extension().is_some_and(|e| e == "npz"))
-        .collect();
-    paths.sort();
-    if paths.is_empty() {
-        bail!(
-            "{} holds no region_%04d.npz shards outside the held-out scenes; write them with make_tognet_data",
-            dir.display()
-        );
+/// The shards of every folder in `dirs` (in that order, each sorted by name) outside
+/// the `held_out` scene ids, appended into one.
+fn load_shards(dirs: &[PathBuf], held_out: &BTreeSet<u32>) -> Result<RegionShard> {
+    let mut paths: Vec<PathBuf> = Vec::new();
+    for dir in dirs {
+        let mut here: Vec<PathBuf> = std::fs::read_dir(dir)
+            .with_context(|| format!("cannot list {}", dir.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| scene_of(p).is_some_and(|s| !held_out.contains(&s)))
+            .filter(|p| p.extension().is_some_and(|e| e == "npz"))
+            .collect();
+        if here.is_empty() {
+            bail!(
+                "{} holds no region_%04d.npz shards outside the held-out scenes; write them with make_tognet_data",
+                dir.display()
+            );
+        }
+        here.sort();
+        paths.append(&mut here);
     }
     let bar = common::progress(paths.len() as u64, "shards")?;
     let mut all: Option<RegionShard> = None;
@@ -233,7 +243,7 @@ fn main() -> Result<()> {
     if let Some(paths) = &args.replot {
         return common::plot_loss_csv(&paths[0], &paths[1]);
     }
-    let (Some(data), Some(out)) = (args.data.clone(), args.out.clone()) else {
+    let (false, Some(out)) = (args.data.is_empty(), args.out.clone()) else {
         bail!("--data and --out are needed to train");
     };
     let ckpt = out.with_extension("ckpt");
@@ -241,7 +251,7 @@ fn main() -> Result<()> {
     let png_path = out.with_extension("loss.png");
     let held_out: BTreeSet<u32> = args.val_scenes.iter().copied().collect();
 
-    let shard = load_shards(&data, &held_out)?;
+    let shard = load_shards(&args.data, &held_out)?;
     let n = shard.len();
     if n < args.batch {
         bail!("only {n} training patches for a batch of {}", args.batch);
@@ -304,7 +314,11 @@ fn main() -> Result<()> {
         .count();
     eprintln!(
         "{n} training patches ({labelled} with labels) from {}; {:.3} GMAC/patch",
-        data.display(),
+        args.data
+            .iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(" + "),
         config.macs_per_patch() as f64 / 1e9
     );
 

@@ -2,11 +2,12 @@
 
 use tog::core::io::{read_frame_folder, write_frame_folder};
 use tog::core::{
-    AntipodalDetector, CameraIntrinsics, DepthImage, Error, GraspDetector, GraspSet, Mask,
-    RgbImage, RgbdFrame, Target,
+    AntipodalConfig, AntipodalDetector, CameraIntrinsics, DepthImage, Error, GraspDetector,
+    GraspSet, Mask, PlaneParams, RgbImage, RgbdFrame, Target,
 };
+use tog::guidance::SegmentParams;
 use tog::guidance::{Cue, Guidance};
-use tog::plugins::ClickGuidance;
+use tog::plugins::{ClickConfig, ClickGuidance, PointingConfig, PointingGuidance};
 use tog::sim::{SceneParams, TabletopScene, ViewParams, render, sample_camera_pose};
 
 fn scene_frame() -> RgbdFrame {
@@ -63,6 +64,62 @@ fn click_on_invalid_depth_everywhere_nearby() {
             .locate(&holed, &Cue::pixel(108.0, 100.0))
             .is_ok()
     );
+}
+
+#[test]
+fn bad_segment_and_plane_params_are_refused_when_a_plugin_is_built() {
+    let no_radius = SegmentParams {
+        max_radius: f64::NAN,
+        ..SegmentParams::default()
+    };
+    let no_inliers = PlaneParams {
+        threshold: -0.005,
+        ..PlaneParams::default()
+    };
+    let errors = [
+        ClickGuidance::new(ClickConfig {
+            segment: no_radius,
+            ..ClickConfig::default()
+        })
+        .expect_err("segment"),
+        ClickGuidance::new(ClickConfig {
+            plane: no_inliers,
+            ..ClickConfig::default()
+        })
+        .expect_err("plane"),
+        PointingGuidance::rays_only(PointingConfig {
+            segment: no_radius,
+            ..PointingConfig::default()
+        })
+        .expect_err("segment"),
+        PointingGuidance::rays_only(PointingConfig {
+            plane: no_inliers,
+            ..PointingConfig::default()
+        })
+        .expect_err("plane"),
+    ];
+    for (err, field) in errors
+        .iter()
+        .zip(["max_radius", "threshold", "max_radius", "threshold"])
+    {
+        assert!(matches!(err, Error::Config { .. }), "{err:?}");
+        assert!(err.to_string().contains(field), "{err}");
+    }
+    // A plane that is not fitted is not checked.
+    assert!(
+        ClickGuidance::new(ClickConfig {
+            plane: no_inliers,
+            exclude_support_plane: false,
+            ..ClickConfig::default()
+        })
+        .is_ok()
+    );
+    let err = AntipodalDetector::new(AntipodalConfig {
+        plane: no_inliers,
+        ..AntipodalConfig::default()
+    })
+    .expect_err("plane");
+    assert!(err.to_string().contains("threshold"), "{err}");
 }
 
 #[test]

@@ -159,6 +159,9 @@ impl AntipodalConfig {
                 "approach_tilts_deg, num_samples and pairs_per_sample must not be empty or zero",
             ));
         }
+        if self.support_plane {
+            self.plane.validate()?;
+        }
         self.collision.gripper.validate()
     }
 }

@@ -113,6 +113,26 @@ impl PointCloud {
         (i != NO_POINT).then_some(i as usize)
     }
 
+    /// Indices of the points at the 8 pixels around point `i`'s pixel, where the cloud
+    /// has points: the 4 that share an edge with it first, then the 4 diagonals. The
+    /// walk that region growing over the organised cloud takes.
+    pub fn adjacent(&self, i: usize) -> impl Iterator<Item = usize> + '_ {
+        const STEPS: [(i32, i32); 8] = [
+            (-1, 0),
+            (1, 0),
+            (0, -1),
+            (0, 1),
+            (-1, -1),
+            (1, 1),
+            (-1, 1),
+            (1, -1),
+        ];
+        let (u, v) = self.pixels[i];
+        STEPS.iter().filter_map(move |&(du, dv)| {
+            self.index_at(u.checked_add_signed(du)?, v.checked_add_signed(dv)?)
+        })
+    }
+
     /// Indices of the points in the `(2 r + 1)²` pixel window around point `i` that lie
     /// within `max_dist` metres of it (including `i`).
     pub fn neighbours(&self, i: usize, r: u32, max_dist: f64) -> Vec<usize> {
@@ -204,6 +224,33 @@ mod tests {
         for (i, &(u, v)) in c.pixels().iter().enumerate() {
             assert_eq!(c.index_at(u, v), Some(i));
         }
+    }
+
+    #[test]
+    fn adjacent_points_are_the_eight_pixels_around_that_hold_points() {
+        let c = PointCloud::from_frame(&plane_frame());
+        let at = |u, v| c.index_at(u, v).expect("a point");
+        let around = |u, v| {
+            let mut pixels: Vec<(u32, u32)> = c.adjacent(at(u, v)).map(|j| c.pixels()[j]).collect();
+            pixels.sort_unstable();
+            pixels
+        };
+        let mut inside: Vec<(u32, u32)> = (9..=11)
+            .flat_map(|v| (4..=6).map(move |u| (u, v)))
+            .filter(|&p| p != (5, 10))
+            .collect();
+        inside.sort_unstable();
+        assert_eq!(around(5, 10), inside);
+        // The edge-sharing four come first.
+        let first: Vec<(u32, u32)> = c
+            .adjacent(at(5, 10))
+            .take(4)
+            .map(|j| c.pixels()[j])
+            .collect();
+        assert_eq!(first, vec![(4, 10), (6, 10), (5, 9), (5, 11)]);
+        // The image's corners and edges, and the pixel (0, 0) without depth.
+        assert_eq!(around(1, 0), vec![(0, 1), (1, 1), (2, 0), (2, 1)]);
+        assert_eq!(around(31, 23), vec![(30, 22), (30, 23), (31, 22)]);
     }
 
     #[test]

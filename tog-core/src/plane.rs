@@ -6,6 +6,8 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::{Error, Result};
+
 /// A plane `n · p = d` with unit normal `n`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Plane {
@@ -47,6 +49,31 @@ impl Default for PlaneParams {
             min_inlier_fraction: 0.2,
             seed: 0,
         }
+    }
+}
+
+impl PlaneParams {
+    /// Checks the parameters: a finite inlier distance > 0, at least one hypothesis, a
+    /// sample of at least 3 points and an inlier fraction in `[0, 1]`.
+    pub fn validate(&self) -> Result<()> {
+        let reason = if !(self.threshold.is_finite() && self.threshold > 0.0) {
+            format!(
+                "threshold (the inlier distance) must be finite and > 0 m, got {}",
+                self.threshold
+            )
+        } else if self.iterations == 0 {
+            "iterations must be >= 1".to_string()
+        } else if self.sample_size < 3 {
+            format!("sample_size must be >= 3 points, got {}", self.sample_size)
+        } else if !(0.0..=1.0).contains(&self.min_inlier_fraction) {
+            format!(
+                "min_inlier_fraction must be in [0, 1], got {}",
+                self.min_inlier_fraction
+            )
+        } else {
+            return Ok(());
+        };
+        Err(Error::invalid_argument("plane params", reason))
     }
 }
 
@@ -118,6 +145,43 @@ fn oriented(n: Vector3<f64>, offset: f64) -> Plane {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn bad_params_are_named() {
+        assert!(PlaneParams::default().validate().is_ok());
+        let bad = [
+            PlaneParams {
+                threshold: f64::NAN,
+                ..PlaneParams::default()
+            },
+            PlaneParams {
+                threshold: 0.0,
+                ..PlaneParams::default()
+            },
+            PlaneParams {
+                iterations: 0,
+                ..PlaneParams::default()
+            },
+            PlaneParams {
+                sample_size: 2,
+                ..PlaneParams::default()
+            },
+            PlaneParams {
+                min_inlier_fraction: 1.5,
+                ..PlaneParams::default()
+            },
+        ];
+        for (p, name) in bad.iter().zip([
+            "threshold",
+            "threshold",
+            "iterations",
+            "sample_size",
+            "min_inlier_fraction",
+        ]) {
+            let err = p.validate().expect_err("invalid");
+            assert!(err.to_string().contains(name), "{err}");
+        }
+    }
 
     #[test]
     fn finds_a_tilted_table_under_clutter() {

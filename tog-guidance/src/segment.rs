@@ -26,7 +26,7 @@ use std::collections::VecDeque;
 
 use nalgebra::{Unit, Vector3};
 use serde::{Deserialize, Serialize};
-use tog_core::{Mask, PointCloud};
+use tog_core::{Error, Mask, PointCloud, Result};
 
 /// Parameters of surface region growing.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -65,6 +65,42 @@ impl Default for SegmentParams {
             color_edge_deg: Some(10.0),
             color_min_norm: 50.0,
         }
+    }
+}
+
+impl SegmentParams {
+    /// Checks the parameters: finite distances (`max_radius` and `normal_radius` > 0,
+    /// the depth-jump terms, `concave_tolerance` and `color_min_norm` >= 0) and a colour
+    /// edge in `(0°, 180°]` when it is on.
+    pub fn validate(&self) -> Result<()> {
+        let checks = [
+            ("max_radius", self.max_radius, false),
+            ("normal_radius", self.normal_radius, false),
+            ("depth_jump", self.depth_jump, true),
+            ("depth_jump_per_metre", self.depth_jump_per_metre, true),
+            ("concave_tolerance", self.concave_tolerance, true),
+            ("color_min_norm", self.color_min_norm, true),
+        ];
+        for (name, v, zero_ok) in checks {
+            if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                let bound = if zero_ok { ">= 0" } else { "> 0" };
+                return Err(Error::invalid_argument(
+                    "segment params",
+                    format!("{name} must be finite and {bound}, got {v}"),
+                ));
+            }
+        }
+        if let Some(deg) = self.color_edge_deg
+            && !(deg > 0.0 && deg <= 180.0)
+        {
+            return Err(Error::invalid_argument(
+                "segment params",
+                format!(
+                    "color_edge_deg must be in (0, 180] degrees or absent (no colour test), got {deg}"
+                ),
+            ));
+        }
+        Ok(())
     }
 }
 
@@ -108,27 +144,9 @@ pub fn grow_surface(
     let mut queue = VecDeque::from([seed]);
     visited[seed] = true;
     let origin = pts[seed];
-    let (w, h) = cloud.image_size();
     while let Some(i) = queue.pop_front() {
-        let (u, v) = cloud.pixels()[i];
         let ni = normal(i);
-        for (du, dv) in [
-            (-1i64, 0i64),
-            (1, 0),
-            (0, -1),
-            (0, 1),
-            (-1, -1),
-            (1, 1),
-            (-1, 1),
-            (1, -1),
-        ] {
-            let (uu, vv) = (i64::from(u) + du, i64::from(v) + dv);
-            if uu < 0 || vv < 0 || uu >= i64::from(w) || vv >= i64::from(h) {
-                continue;
-            }
-            let Some(j) = cloud.index_at(uu as u32, vv as u32) else {
-                continue;
-            };
+        for j in cloud.adjacent(i) {
             if visited[j]
                 || blocked.is_some_and(|b| b[j])
                 || (pts[j] - origin).norm() > params.max_radius
@@ -172,6 +190,68 @@ pub fn mask_of(cloud: &PointCloud, indices: &[usize]) -> Mask {
 mod tests {
     use super::*;
     use tog_core::{CameraIntrinsics, DepthImage, RgbImage, RgbdFrame};
+
+    #[test]
+    fn bad_params_are_named() {
+        assert!(SegmentParams::default().validate().is_ok());
+        let off = SegmentParams {
+            color_edge_deg: None,
+            depth_jump: 0.0,
+            ..SegmentParams::default()
+        };
+        assert!(
+            off.validate().is_ok(),
+            "no colour test and no depth slack are valid"
+        );
+        let cases = [
+            (
+                SegmentParams {
+                    max_radius: 0.0,
+                    ..SegmentParams::default()
+                },
+                "max_radius",
+            ),
+            (
+                SegmentParams {
+                    normal_radius: f64::NAN,
+                    ..SegmentParams::default()
+                },
+                "normal_radius",
+            ),
+            (
+                SegmentParams {
+                    depth_jump: -0.001,
+                    ..SegmentParams::default()
+                },
+                "depth_jump",
+            ),
+            (
+                SegmentParams {
+                    color_min_norm: f64::INFINITY,
+                    ..SegmentParams::default()
+                },
+                "color_min_norm",
+            ),
+            (
+                SegmentParams {
+                    color_edge_deg: Some(0.0),
+                    ..SegmentParams::default()
+                },
+                "color_edge_deg",
+            ),
+            (
+                SegmentParams {
+                    color_edge_deg: Some(f64::NAN),
+                    ..SegmentParams::default()
+                },
+                "color_edge_deg",
+            ),
+        ];
+        for (p, name) in cases {
+            let err = p.validate().expect_err("invalid");
+            assert!(err.to_string().contains(name), "{name}: {err}");
+        }
+    }
 
     /// A flat board 0.5 m in front of the camera, facing it, coloured by `color(u, v)`:
     /// every neighbour is depth-continuous and no crease is concave, so only a colour

@@ -70,11 +70,24 @@ pub struct ClickGuidance {
 impl ClickGuidance {
     /// A click plugin with a validated configuration.
     pub fn new(config: ClickConfig) -> Result<Self> {
+        let config_error = |reason: String| Error::Config {
+            plugin: "click".into(),
+            reason,
+        };
         if config.num_seeds == 0 || !(config.seed_radius > 0.0 && config.seed_radius.is_finite()) {
-            return Err(Error::Config {
-                plugin: "click".into(),
-                reason: "num_seeds must be >= 1 and seed_radius finite and > 0".into(),
-            });
+            return Err(config_error(
+                "num_seeds must be >= 1 and seed_radius finite and > 0".into(),
+            ));
+        }
+        config
+            .segment
+            .validate()
+            .map_err(|e| config_error(format!("segment: {e}")))?;
+        if config.exclude_support_plane {
+            config
+                .plane
+                .validate()
+                .map_err(|e| config_error(format!("plane: {e}")))?;
         }
         Ok(Self { config })
     }

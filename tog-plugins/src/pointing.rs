@@ -118,16 +118,24 @@ impl PointingConfig {
             && (0.0..=1.0).contains(&self.depth_quantile)
             && self.max_fit_rms.is_finite()
             && self.max_fit_rms >= 0.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(Error::Config {
-                plugin: "pointing".into(),
-                reason: format!(
-                    "max_angle_deg must be in (0, 90), distances finite and >= 0 (max_range, hit_depth, seed_radius > 0), min_hit_points and num_seeds >= 1, min_presence in [0, 1]; got {self:?}"
-                ),
-            })
+        let config_error = |reason: String| Error::Config {
+            plugin: "pointing".into(),
+            reason,
+        };
+        if !ok {
+            return Err(config_error(format!(
+                "max_angle_deg must be in (0, 90), distances finite and >= 0 (max_range, hit_depth, seed_radius > 0), min_hit_points and num_seeds >= 1, min_presence in [0, 1]; got {self:?}"
+            )));
         }
+        self.segment
+            .validate()
+            .map_err(|e| config_error(format!("segment: {e}")))?;
+        if self.exclude_support_plane {
+            self.plane
+                .validate()
+                .map_err(|e| config_error(format!("plane: {e}")))?;
+        }
+        Ok(())
     }
 }
 

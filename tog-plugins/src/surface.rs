@@ -46,21 +46,6 @@ pub(crate) const FOOT_RADIUS_PX: i64 = 6;
 /// otherwise the start was a stray off-table point (depth noise) and the table is meant.
 const MIN_FOOT_SEGMENT: usize = 30;
 
-/// The 8-neighbours of pixel `(u, v)` that hold cloud points.
-fn neighbours(cloud: &PointCloud, u: u32, v: u32) -> impl Iterator<Item = usize> + '_ {
-    let (w, h) = cloud.image_size();
-    (-1i64..=1)
-        .flat_map(|dv| (-1i64..=1).map(move |du| (du, dv)))
-        .filter(|&d| d != (0, 0))
-        .filter_map(move |(du, dv)| {
-            let (uu, vv) = (i64::from(u) + du, i64::from(v) + dv);
-            if uu < 0 || vv < 0 || uu >= i64::from(w) || vv >= i64::from(h) {
-                return None;
-            }
-            cloud.index_at(uu as u32, vv as u32)
-        })
-}
-
 /// The support plane's points: below `threshold` of signed distance (under the plane
 /// too).
 fn plane_points(cloud: &PointCloud, plane: &Plane, threshold: f64) -> Vec<bool> {
@@ -84,8 +69,7 @@ fn small_component(
     let mut queue = VecDeque::from([seed]);
     seen[seed] = true;
     while let Some(i) = queue.pop_front() {
-        let (u, v) = cloud.pixels()[i];
-        for j in neighbours(cloud, u, v) {
+        for j in cloud.adjacent(i) {
             if near[j] && !seen[j] {
                 if members.len() >= limit {
                     return None;

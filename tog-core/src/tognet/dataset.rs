@@ -414,7 +414,7 @@ impl RegionShard {
         Ok(())
     }
 
-    /// Appends another shard (same patch geometry).
+    /// Appends another shard (same patch geometry and region-focal radius).
     pub fn append(&mut self, other: RegionShard) -> Result<()> {
         if self.is_empty() && self.data.is_empty() {
             self.size = other.size;
@@ -426,6 +426,16 @@ impl RegionShard {
                 format!(
                     "patch geometry {:?} does not match {:?}",
                     other.params.patch, self.params.patch
+                ),
+            ));
+        }
+        if other.params.radius != self.params.radius {
+            return Err(Error::invalid_argument(
+                "shard",
+                format!(
+                    "its labels were kept within {} m of the centre, the shards before it within {} m; \
+                     train on shards of one region-focal radius",
+                    other.params.radius, self.params.radius
                 ),
             ));
         }
@@ -743,5 +753,48 @@ pub(crate) mod tests {
         std::fs::write(&path, b"PK\x03\x04 not a zip").expect("write junk");
         let err = RegionShard::read(&path).expect_err("corrupt shard");
         assert!(err.to_string().contains("s.npz"), "{err}");
+    }
+
+    #[test]
+    fn shards_append_only_with_the_same_geometry_and_radius() {
+        let params = RegionParams {
+            patch: PatchParams {
+                size: 2,
+                ..PatchParams::default()
+            },
+            ..RegionParams::default()
+        };
+        let one = |params: RegionParams, scene: u32| {
+            let mut s = RegionShard::new(params);
+            s.data = vec![scene as f32; PATCH_CHANNELS * params.patch.size.pow(2)];
+            s.valid = vec![true; params.patch.size.pow(2)];
+            s.centers = vec![Point3::new(0.0, 0.0, 0.5)];
+            s.source = vec![(scene, 0)];
+            s.labels = vec![vec![]];
+            s
+        };
+        let mut all = RegionShard::default();
+        all.append(one(params, 1)).expect("first");
+        all.append(one(params, 2)).expect("same params");
+        assert_eq!(all.len(), 2);
+        assert_eq!(all.source, vec![(1, 0), (2, 0)]);
+        assert_eq!(all.data.len(), 2 * PATCH_CHANNELS * 4);
+        assert_eq!(all.data[PATCH_CHANNELS * 4], 2.0);
+
+        let wide = RegionParams {
+            radius: 0.04,
+            ..params
+        };
+        let err = all.append(one(wide, 3)).expect_err("another radius");
+        assert!(err.to_string().contains("0.04"), "{err}");
+        let bigger = RegionParams {
+            patch: PatchParams {
+                size: 3,
+                ..params.patch
+            },
+            ..params
+        };
+        assert!(all.append(one(bigger, 4)).is_err());
+        assert_eq!(all.len(), 2, "a refused shard adds nothing");
     }
 }
