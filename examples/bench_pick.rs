@@ -115,7 +115,8 @@ struct Args {
     #[arg(long, default_value = "{}")]
     planner_config: String,
     /// Score only the guidance: each target's mask against the object's visible pixels
-    /// (precision, IoU, how many take in more than 10 % of other pixels), no picks.
+    /// (precision, IoU, how many take in more than 10 % of other pixels), no picks and
+    /// no detector (`--detector` is not built).
     #[arg(long)]
     guidance_only: bool,
     /// Sum the JSON lines in these files instead of running (see the module docs).
@@ -616,7 +617,17 @@ fn main() -> Result<()> {
     if args.weights.is_some() && args.detector != "tognet" {
         bail!("--weights is for --detector tognet, not {}", args.detector);
     }
-    let det = detector(&args.detector, &args.tognet_config, args.weights.as_deref())?;
+    // --guidance-only scores the targets alone: no detector is built (the planner still
+    // is, for the wrist camera's observation pose)
+    let det = if args.guidance_only {
+        None
+    } else {
+        Some(detector(
+            &args.detector,
+            &args.tognet_config,
+            args.weights.as_deref(),
+        )?)
+    };
     let planner_config = common::with_changes(
         &PlannerConfig {
             // the success line is 10 cm; a held object settles a little in the fingers
@@ -692,11 +703,11 @@ fn main() -> Result<()> {
             .apply(&out.frame, seed)?
             .with_camera_to_base(world_to_base * camera);
         timing.scene += t_scene.elapsed().as_secs_f64();
-        let pipeline = Pipeline {
-            det: det.as_ref(),
+        let pipeline = det.as_deref().map(|det| Pipeline {
+            det,
             planner: &planner,
             start: &start,
-        };
+        });
         for o in &scene.objects {
             let Some(((u, v), n)) = visible_center(&out.labels, o.id) else {
                 continue;
@@ -713,7 +724,7 @@ fn main() -> Result<()> {
                     ClickGuidance::default().locate(&frame, &Cue::pixel(f64::from(u), f64::from(v)))
                 }
             };
-            if args.guidance_only {
+            let Some(pipeline) = &pipeline else {
                 tracing::debug!(
                     seed,
                     id = o.id,
@@ -724,28 +735,26 @@ fn main() -> Result<()> {
                 );
                 guidance_tally.add(target.as_ref().ok(), &out.labels, o.id);
                 continue;
-            }
+            };
             let class = match target {
                 // guidance that finds nothing leaves nothing to grasp
                 Err(e) => {
                     tracing::debug!(seed, id = o.id, "guidance failed: {e}");
                     "no_grasp".to_string()
                 }
-                Ok(target) => {
-                    match episode(&scene, &frame, &target, o.id, &pipeline, &mut timing) {
-                        Ok((c, n, why)) => {
-                            grasps_total += n;
-                            for r in why {
-                                *rejections.entry(r).or_default() += 1;
-                            }
-                            c
+                Ok(target) => match episode(&scene, &frame, &target, o.id, pipeline, &mut timing) {
+                    Ok((c, n, why)) => {
+                        grasps_total += n;
+                        for r in why {
+                            *rejections.entry(r).or_default() += 1;
                         }
-                        Err(e) => {
-                            tracing::warn!(seed, id = o.id, "episode failed: {e}");
-                            "error".to_string()
-                        }
+                        c
                     }
-                }
+                    Err(e) => {
+                        tracing::warn!(seed, id = o.id, "episode failed: {e}");
+                        "error".to_string()
+                    }
+                },
             };
             tracing::info!(
                 seed,
