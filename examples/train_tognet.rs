@@ -243,7 +243,7 @@ fn main() -> Result<()> {
     if let Some(paths) = &args.replot {
         return common::plot_loss_csv(&paths[0], &paths[1]);
     }
-    let (false, Some(out)) = (args.data.is_empty(), args.out.clone()) else {
+    let Some(out) = args.out.clone().filter(|_| !args.data.is_empty()) else {
         bail!("--data and --out are needed to train");
     };
     let ckpt = out.with_extension("ckpt");
@@ -303,15 +303,20 @@ fn main() -> Result<()> {
             }
         }
     };
-    let targets: Vec<HeadTargets> = shard
-        .labels
-        .iter()
-        .map(|l| HeadTargets::encode_with(l, &config.anchors, config.max_offset, args.label_ties))
-        .collect();
-    let labelled = targets
-        .iter()
-        .filter(|t| t.theta_mask.iter().any(|&m| m > 0.0))
-        .count();
+    // the augmented batches encode their own targets, after the transform
+    let targets: Vec<HeadTargets> = if args.augment.symmetries().is_some() {
+        Vec::new()
+    } else {
+        shard
+            .labels
+            .iter()
+            .map(|l| {
+                HeadTargets::encode_with(l, &config.anchors, config.max_offset, args.label_ties)
+            })
+            .collect()
+    };
+    // every label sets its θ bin, so a patch with labels has targets
+    let labelled = shard.labels.iter().filter(|l| !l.is_empty()).count();
     eprintln!(
         "{n} training patches ({labelled} with labels) from {}; {:.3} GMAC/patch",
         args.data

@@ -343,7 +343,6 @@ mod tests {
         (shard, targets)
     }
 
-    /// A few optimiser steps must lower the loss and separate the two kinds of region.
     #[test]
     fn an_augmented_batch_is_the_batch_of_the_transformed_samples() {
         let config = tiny_config();
@@ -380,6 +379,7 @@ mod tests {
         assert!(err.to_string().contains("8 patches, 3 symmetries"), "{err}");
     }
 
+    /// A few optimiser steps must lower the loss and separate the two kinds of region.
     #[test]
     fn a_few_steps_fit_a_toy_problem() {
         let config = tiny_config();
