@@ -434,10 +434,11 @@ fn episode(
         scene: &planning_scene,
     })?;
     timing.plan += t.elapsed().as_secs_f64();
+    // every episode's rejections at debug (a planned one's say why better grasps went)
+    for r in &plan.rejections {
+        tracing::debug!(grasp = r.grasp_index, reason = ?r.reason, "rejected");
+    }
     let rejections = if plan.trajectory.is_none() {
-        for r in &plan.rejections {
-            tracing::debug!(grasp = r.grasp_index, reason = ?r.reason, "rejected");
-        }
         plan.rejections.iter().map(|r| r.reason.class()).collect()
     } else {
         Vec::new()
