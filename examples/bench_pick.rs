@@ -24,7 +24,8 @@
 //! '{"voxel": 0.005}'` changes fields of the planner's `PlannerConfig` (the benchmark's
 //! base: the defaults with a 15 cm lift). With
 //! `RUST_LOG=bench_pick=debug` every episode also logs its executed grasp (score, width,
-//! tilt, the target's points between the jaws) and how the fingers ended. Prints successes / episodes
+//! tilt, the target's points between the jaws), how the fingers ended, and every grasp
+//! the planner rejected and why. Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
 //! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode",
