@@ -435,7 +435,8 @@ fn episode(
         scene: &planning_scene,
     })?;
     timing.plan += t.elapsed().as_secs_f64();
-    // every episode's rejections at debug (a planned one's say why better grasps went)
+    // every episode's rejections at debug: in a planned one, why the grasps before the
+    // executed one were passed over
     for r in &plan.rejections {
         tracing::debug!(grasp = r.grasp_index, reason = ?r.reason, "rejected");
     }

@@ -149,6 +149,14 @@ impl Augment {
     }
 }
 
+/// Where each batch's head targets come from, decided once per run.
+enum BatchTargets {
+    /// Every patch's, encoded at start-up.
+    Fixed(Vec<HeadTargets>),
+    /// Encoded per batch after each sample's symmetry, drawn from this set.
+    Augmented(&'static [PatchSymmetry]),
+}
+
 /// What `<out>.ckpt/state.json` holds besides the model and optimiser.
 #[derive(Serialize, Deserialize)]
 struct State {
@@ -303,17 +311,17 @@ fn main() -> Result<()> {
             }
         }
     };
-    // the augmented batches encode their own targets, after the transform
-    let targets: Vec<HeadTargets> = if args.augment.symmetries().is_some() {
-        Vec::new()
-    } else {
-        shard
-            .labels
-            .iter()
-            .map(|l| {
-                HeadTargets::encode_with(l, &config.anchors, config.max_offset, args.label_ties)
-            })
-            .collect()
+    let targets = match args.augment.symmetries() {
+        Some(set) => BatchTargets::Augmented(set),
+        None => BatchTargets::Fixed(
+            shard
+                .labels
+                .iter()
+                .map(|l| {
+                    HeadTargets::encode_with(l, &config.anchors, config.max_offset, args.label_ties)
+                })
+                .collect(),
+        ),
     };
     // every label sets its θ bin, so a patch with labels has targets
     let labelled = shard.labels.iter().filter(|l| !l.is_empty()).count();
@@ -387,26 +395,27 @@ fn main() -> Result<()> {
             let lr =
                 1e-6 + 0.5 * (args.lr - 1e-6) * (1.0 + (std::f64::consts::PI * progress).cos());
             let idx = &order[b * args.batch..(b + 1) * args.batch];
-            let batch = if let Some(set) = args.augment.symmetries() {
-                // the same draws whether or not the run was resumed
-                let mut srng = ChaCha8Rng::seed_from_u64(
-                    args.seed ^ (step as u64).wrapping_mul(0xa24b_aed4_963e_e407),
-                );
-                let syms: Vec<PatchSymmetry> = idx
-                    .iter()
-                    .map(|_| set[srng.random_range(0..set.len())])
-                    .collect();
-                make_augmented_batch(
-                    &shard,
-                    idx,
-                    &syms,
-                    &config.anchors,
-                    config.max_offset,
-                    args.label_ties,
-                    &device,
-                )?
-            } else {
-                make_batch(&shard, &targets, idx, &device)
+            let batch = match &targets {
+                BatchTargets::Augmented(set) => {
+                    // the same draws whether or not the run was resumed
+                    let mut srng = ChaCha8Rng::seed_from_u64(
+                        args.seed ^ (step as u64).wrapping_mul(0xa24b_aed4_963e_e407),
+                    );
+                    let syms: Vec<PatchSymmetry> = idx
+                        .iter()
+                        .map(|_| set[srng.random_range(0..set.len())])
+                        .collect();
+                    make_augmented_batch(
+                        &shard,
+                        idx,
+                        &syms,
+                        &config.anchors,
+                        config.max_offset,
+                        args.label_ties,
+                        &device,
+                    )?
+                }
+                BatchTargets::Fixed(targets) => make_batch(&shard, targets, idx, &device),
             };
             let out = model.forward(batch.patches.clone());
             let l = losses(&out, &batch, &weights);
