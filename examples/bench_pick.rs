@@ -22,14 +22,16 @@
 //! fields of its `TogNetDetectorConfig`), `target-antipodal`, `scene-antipodal` (+ mask),
 //! `contact-graspnet` (+ mask; needs `scripts/setup-cgn.sh`). `--planner-config
 //! '{"voxel": 0.005}'` changes fields of the planner's `PlannerConfig` (the benchmark's
-//! base: the defaults with a 15 cm lift). With
+//! base: the defaults with a 15 cm lift), `--pick-config '{"torsion_patch_radius": 0.005}'`
+//! fields of the execution's `PickParams`. With
 //! `RUST_LOG=bench_pick=debug` every episode also logs its executed grasp (score, width,
-//! tilt, the target's points between the jaws), how the fingers ended, and every grasp
+//! tilt, the target's points between the jaws), how the fingers ended, how the target
+//! turned and shifted in the hand after the lift began (`motion_in_hand`), and every grasp
 //! the planner rejected and why. Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
 //! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode",
-//! "tognet_config","planner_config","weights"}`
+//! "tognet_config","planner_config","pick_config","weights"}`
 //! (`rejections`: every rejection of the episodes that ended without a plan, by kind@stage;
 //! `ms_per_episode`: wall-clock time per stage, the scene's settling and render shared out
 //! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
@@ -66,7 +68,7 @@ use tog::planning::{
 use tog::plugins::ClickGuidance;
 use tog::sim::{
     ClutterParams, ObservationView, PickParams, PickReport, SceneMasked, SensorModel, Split,
-    TabletopScene, ViewParams, WristCamera, execute_plan, generate_settled, render,
+    TabletopScene, ViewParams, WristCamera, execute_plan, generate_settled, motion_in_hand, render,
     robot_base_pose, sample_camera_pose, visible_center,
 };
 
@@ -115,6 +117,10 @@ struct Args {
     /// benchmark's (the defaults with a 15 cm lift), e.g. `'{"voxel": 0.005}'`.
     #[arg(long, default_value = "{}")]
     planner_config: String,
+    /// The execution's settings as JSON, the fields of `PickParams` to change, e.g.
+    /// `'{"torsion_patch_radius": 0.005}'`.
+    #[arg(long, default_value = "{}")]
+    pick_config: String,
     /// Score only the guidance: each target's mask against the object's visible pixels
     /// (precision, IoU, how many take in more than 10 % of other pixels), no picks and
     /// no detector (`--detector` is not built).
@@ -191,7 +197,7 @@ struct Run {
     ms: BTreeMap<String, f64>,
     /// The detector and planner settings of the lines summed (lines older than the
     /// fields have none).
-    configs: std::collections::BTreeSet<(String, String, String)>,
+    configs: std::collections::BTreeSet<(String, String, String, String)>,
 }
 
 fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
@@ -216,6 +222,7 @@ fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
             let config = (
                 field("tognet_config").unwrap_or_else(|| "{}".into()),
                 field("planner_config").unwrap_or_else(|| "{}".into()),
+                field("pick_config").unwrap_or_else(|| "{}".into()),
                 field("weights").unwrap_or_else(|| "shipped".into()),
             );
             if run.configs.insert(config) && run.configs.len() > 1 {
@@ -224,7 +231,7 @@ fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
                     guidance = guid,
                     camera = cam,
                     configs = ?run.configs,
-                    "summing lines run with different --tognet-config / --planner-config / --weights"
+                    "summing lines run with different --tognet-config / --planner-config / --pick-config / --weights"
                 );
             }
             let n = v["episodes"].as_u64().unwrap_or(0) as usize;
@@ -396,6 +403,7 @@ struct Pipeline<'a> {
     det: &'a dyn GraspDetector,
     planner: &'a QpPlanner,
     start: &'a [f64],
+    execution: &'a PickParams,
 }
 
 /// One episode: the outcome class (or `error`), the number of grasps detected and,
@@ -409,6 +417,7 @@ fn episode(
         det,
         planner,
         start,
+        execution,
     }: &Pipeline,
     timing: &mut Timing,
 ) -> Result<(String, usize, Vec<String>)> {
@@ -445,6 +454,9 @@ fn episode(
     } else {
         Vec::new()
     };
+    // at debug the poses are kept for the target's motion in the hand (at the default
+    // interval, which also samples the target's height for the outcome)
+    let debug = tracing::enabled!(tracing::Level::DEBUG);
     let t = Instant::now();
     let report = execute_plan(
         scene,
@@ -453,14 +465,34 @@ fn episode(
         planner.robot(),
         UR5E_2F85_URDF,
         &robot_base_pose(),
-        &PickParams::default(),
+        &PickParams {
+            record: debug || execution.record,
+            ..(*execution).clone()
+        },
     )?;
     timing.execute += t.elapsed().as_secs_f64();
-    if tracing::enabled!(tracing::Level::DEBUG)
+    if debug
         && let PlanOutcome::Planned { grasp_index } = plan.outcome
         && let Some(g) = grasps.as_slice().get(grasp_index)
     {
         log_executed(frame, target, g, grasp_index, &camera_to_base, &report)?;
+        if let Some(m) = motion_in_hand(
+            &report,
+            &plan,
+            planner.robot(),
+            &robot_base_pose(),
+            scene,
+            id,
+            &planner.config().tcp_link,
+        )? {
+            tracing::debug!(
+                rot_deg = m.rotation_deg,
+                max_rot_deg = m.max_rotation_deg,
+                shift_mm = 1e3 * m.shift,
+                at_s = m.after_lift_start,
+                "target in the hand"
+            );
+        }
     }
     Ok((report.outcome.class().to_string(), grasps.len(), rejections))
 }
@@ -645,6 +677,8 @@ fn main() -> Result<()> {
         planner_config,
         Box::new(ParryChecker),
     )?;
+    let execution: PickParams =
+        common::with_changes(&PickParams::default(), &args.pick_config, "--pick-config")?;
     let sensor = SensorModel::default();
     let world_to_base = robot_base_pose().inverse();
     // the wrist camera's view is the same for every scene: the arm's observation pose
@@ -710,6 +744,7 @@ fn main() -> Result<()> {
             det,
             planner: &planner,
             start: &start,
+            execution: &execution,
         });
         for o in &scene.objects {
             let Some(((u, v), n)) = visible_center(&out.labels, o.id) else {
@@ -829,6 +864,7 @@ fn main() -> Result<()> {
                 "ms_per_episode": timing.per_episode_ms(episodes),
                 "tognet_config": args.tognet_config,
                 "planner_config": args.planner_config,
+                "pick_config": args.pick_config,
                 "weights": args.weights.as_ref().map(|p| p.display().to_string()),
             })
         );

@@ -181,3 +181,117 @@ fn check_recording(ep: &common::Episode, report: &PickReport, robot: &RobotModel
     let z1 = find(last, &target).z;
     assert!(z1 - z0 >= 0.1, "the recorded target rose {:.3} m", z1 - z0);
 }
+
+/// A long ellipsoid held 3 cm off its centre touches each pad at one point. Without the
+/// soft-finger torsion (`torsion_patch_radius` 0) it swings about the line between the
+/// contacts as it is lifted, as DART's point contacts let it; with the default 5 mm
+/// patches it stays as it was grasped and is held.
+#[test]
+fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    use tog::core::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+    use tog::core::{Grasp, GraspSet};
+    use tog::planning::{PlanRequest, Planner, PlanningScene, RobotState};
+    use tog::sim::{ObjectShape, SceneObject, TabletopScene, motion_in_hand};
+
+    if !dart_or_skip("soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging") {
+        return;
+    }
+    // semi-axes 6 × 2.5 × 2.5 cm, long axis along the world's y, resting on the table
+    let (a, b) = (0.06, 0.025);
+    let mut points = Vec::new();
+    for i in 0..=16 {
+        let polar = PI * f64::from(i) / 16.0;
+        for j in 0..32 {
+            let azimuth = 2.0 * PI * f64::from(j) / 32.0;
+            points.push(Point3::new(
+                a * polar.cos(),
+                b * polar.sin() * azimuth.cos(),
+                b * polar.sin() * azimuth.sin(),
+            ));
+        }
+    }
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.05, 0.0, b),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2),
+    );
+    let shape = ObjectShape::convex(&points).expect("an ellipsoid's points span a volume");
+    let scene = TabletopScene {
+        seed: 0,
+        objects: vec![SceneObject::new(
+            0,
+            shape,
+            "ellipsoid",
+            pose,
+            ("red", [200, 40, 40]),
+        )],
+    };
+    // top-down, closing across it 3 cm from its centre, the fingertips 7 mm below its
+    // widest section; the grasp in the world frame (the "camera" is the world)
+    let grasp = Grasp::from_axes(
+        &Point3::new(0.05, 0.03, 0.03),
+        &-Vector3::z(),
+        &Vector3::x(),
+        0.07,
+        0.012,
+        1.0,
+    )
+    .expect("orthogonal axes");
+    let world_to_base = robot_base_pose().inverse();
+    let planner = planner();
+    let plan = planner
+        .plan(&PlanRequest {
+            grasps: &GraspSet::from(vec![grasp]),
+            camera_to_base: &world_to_base,
+            state: &RobotState::of(planner.robot(), &common::HOME),
+            scene: &PlanningScene {
+                points: Vec::new(),
+                boxes: vec![scene.table_obstacle(&world_to_base)],
+                target_points: Vec::new(),
+            },
+        })
+        .expect("a valid request");
+    assert!(plan.is_planned(), "{:?}", plan.rejections);
+    let robot = RobotModel::ur5e_2f85();
+    let run = |radius: f64| {
+        let params = PickParams {
+            torsion_patch_radius: radius,
+            record: true,
+            ..PickParams::default()
+        };
+        let report = execute_plan(
+            &scene,
+            0,
+            &plan,
+            &robot,
+            UR5E_2F85_URDF,
+            &robot_base_pose(),
+            &params,
+        )
+        .expect("DART runs");
+        let motion = motion_in_hand(
+            &report,
+            &plan,
+            &robot,
+            &robot_base_pose(),
+            &scene,
+            0,
+            "tcp",
+        )
+        .expect("known target and link")
+        .expect("poses kept after the lift began");
+        (report, motion)
+    };
+    let (point_contacts, swung) = run(0.0);
+    assert!(
+        swung.max_rotation_deg > 10.0,
+        "point contacts: {swung:?}, {:?}",
+        point_contacts.outcome
+    );
+    let default_radius = PickParams::default().torsion_patch_radius;
+    assert!(default_radius > 0.0);
+    let (report, held) = run(default_radius);
+    assert_eq!(report.outcome, PickOutcome::Success, "{report:?}");
+    assert!(held.max_rotation_deg < 3.0, "{held:?}");
+    assert!(held.after_lift_start > 1.0, "{held:?}");
+}

@@ -45,7 +45,9 @@ pub use ground_truth::{
 pub use hand::{HandParams, HandPart, PointingHand};
 pub use objects::{ObjectModel, Split, library, model, models_of};
 #[cfg(feature = "dart")]
-pub use pick::{PickFrame, PickOutcome, PickParams, PickReport, execute_plan};
+pub use pick::{
+    HandMotion, PickFrame, PickOutcome, PickParams, PickReport, execute_plan, motion_in_hand,
+};
 #[cfg(feature = "mcap")]
 pub use record::{EpisodeRecording, record_episode};
 pub use render::{HAND_LABEL, RenderOutput, render, render_with_hand};

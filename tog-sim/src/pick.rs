@@ -39,6 +39,13 @@ pub struct PickParams {
     pub squeeze_safety: f64,
     /// Smallest and largest squeeze force per finger, N (the 2F-85 reaches 235 N).
     pub finger_force_range: (f64, f64),
+    /// Soft-finger contact: the radius of each pad's contact patch, metres. While both
+    /// fingers touch the target, twisting it about the closing axis takes a torque up
+    /// to 2 × μ × squeeze force × ⅔ × this (a uniformly pressed disc per finger), which
+    /// DART's point contacts lack: without it a target held off its centre of mass
+    /// swings about the line between the contacts. 0 turns it off. Default 5 mm, a
+    /// rubber pad pressed with tens of newtons (not fitted to the benchmark).
+    pub torsion_patch_radius: f64,
     /// Position feedback of the arm servos, 1/s.
     pub kp: f64,
     /// Position feedback of the finger servos while they open, 1/s.
@@ -63,6 +70,7 @@ impl Default for PickParams {
             finger_friction: 1.0,
             squeeze_safety: 5.0,
             finger_force_range: (20.0, 235.0),
+            torsion_patch_radius: 0.005,
             kp: 10.0,
             kp_finger: 20.0,
             close_speed: 0.05,
@@ -117,6 +125,81 @@ impl PickOutcome {
             PickOutcome::WrongObject { .. } => "wrong_object",
         }
     }
+}
+
+/// How the target moved in the hand from the start of the lift ([`motion_in_hand`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HandMotion {
+    /// Its rotation relative to the TCP from where it sat when the lift began, degrees,
+    /// at the last kept pose before it had shifted [`HandMotion::LOST`] (so that a fall
+    /// does not swamp the figure).
+    pub rotation_deg: f64,
+    /// The largest such rotation up to that pose, degrees.
+    pub max_rotation_deg: f64,
+    /// Its shift relative to the TCP at that pose, metres.
+    pub shift: f64,
+    /// That pose's time after the lift began, seconds.
+    pub after_lift_start: f64,
+}
+
+impl HandMotion {
+    /// A target shifted this far in the hand is taken as leaving it, metres.
+    pub const LOST: f64 = 0.03;
+}
+
+/// How the target (`id`) moved relative to the robot's `tcp_link` from the start of the
+/// plan's lift, read from the report's kept poses (run with [`PickParams::record`]). A
+/// target that pivots about the line between the finger contacts turns before it
+/// shifts; one that slides out shifts without turning. `None` when the plan has no
+/// lift or the report kept no pose after its start; `Err` for an unknown target or
+/// link, or poses of another robot.
+pub fn motion_in_hand(
+    report: &PickReport,
+    plan: &GraspPlan,
+    robot: &RobotModel,
+    robot_base: &Isometry3<f64>,
+    scene: &TabletopScene,
+    id: u16,
+    tcp_link: &str,
+) -> Result<Option<HandMotion>> {
+    let index = scene
+        .objects
+        .iter()
+        .position(|o| o.id == id)
+        .ok_or_else(|| Error::invalid_argument("id", format!("no object {id} in the scene")))?;
+    let Some(lift_start) = plan.trajectory.as_ref().and_then(|t| {
+        t.points
+            .iter()
+            .find(|p| p.phase == Phase::Lift)
+            .map(|p| p.time)
+    }) else {
+        return Ok(None);
+    };
+    let mut first: Option<Isometry3<f64>> = None;
+    let mut motion = None;
+    let mut max_rotation_deg = 0.0_f64;
+    for f in report.frames.iter().filter(|f| f.time >= lift_start) {
+        let Some(object) = f.objects.get(index) else {
+            continue;
+        };
+        let in_hand = (robot_base * robot.link_pose(&f.q, tcp_link)?).inverse() * object;
+        let start = *first.get_or_insert(in_hand);
+        let shift = (in_hand.translation.vector - start.translation.vector).norm();
+        if shift >= HandMotion::LOST {
+            break;
+        }
+        let rotation_deg = (start.rotation.inverse() * in_hand.rotation)
+            .angle()
+            .to_degrees();
+        max_rotation_deg = max_rotation_deg.max(rotation_deg);
+        motion = Some(HandMotion {
+            rotation_deg,
+            max_rotation_deg,
+            shift,
+            after_lift_start: f.time - lift_start,
+        });
+    }
+    Ok(motion)
 }
 
 /// Joint and object poses at one instant of an episode.
@@ -255,6 +338,12 @@ pub fn execute_plan(
         .filter(|j| j.name == finger_name || j.name == mimic_name)
         .map(|j| robot.links()[j.child].name.clone())
         .collect();
+    // the closing axis in the first finger's frame (its prismatic joint's axis)
+    let finger_axis: Vec<f64> = robot
+        .joints()
+        .iter()
+        .find(|j| finger_links.first() == Some(&robot.links()[j.child].name))
+        .map_or(vec![0.0, 1.0, 0.0], |j| j.axis.iter().copied().collect());
     let objects: Vec<serde_json::Value> = scene
         .objects
         .iter()
@@ -294,6 +383,8 @@ pub fn execute_plan(
             "q0": points[0].positions,
             "effort": effort,
             "finger_force": finger_force,
+            "finger_axis": finger_axis,
+            "torsion_limit": 2.0 * mu * finger_force * 2.0 / 3.0 * params.torsion_patch_radius,
             "mimic_force": 10.0 * fmax,
             "friction": params.finger_friction,
             "kp": params.kp,

@@ -219,6 +219,29 @@ def _body_owner(shape_frame):
     return node.getBodyNodePtr() if node is not None else None
 
 
+def _torsion(target, fingers, axis_local, twist, limit, dt):
+    """Applies, for the next step, the soft-finger torque about the closing axis that
+    holds the target's twist relative to the fingers (a spring-damper whose damping
+    removes half the relative spin a step and whose spring acts over 20 ms, on the
+    target's moment about the axis), up to `limit`; beyond it the target slides at the
+    limit. The fingers take the reaction. Returns the twist the spring holds, rad."""
+    a = fingers[0].getWorldTransform().rotation() @ axis_local
+    spin = float(a @ (target.getAngularVelocity() - fingers[0].getAngularVelocity()))
+    rot = target.getWorldTransform().rotation()
+    moment = float(a @ (rot @ target.getInertia().getMoment() @ rot.T) @ a)
+    kd = 0.5 * moment / dt
+    kp = kd / 0.02
+    twist += spin * dt
+    tau = -(kp * twist + kd * spin)
+    if abs(tau) > limit:
+        tau = float(np.copysign(limit, tau))
+        twist = -(tau + kd * spin) / kp
+    target.addExtTorque(tau * a)
+    for f in fingers:
+        f.addExtTorque(-tau / len(fingers) * a)
+    return twist
+
+
 def execute(spec_json):
     """Runs a joint trajectory on the robot in a scene: velocity servos with position
     feedback on every arm joint, force-limited servos on the fingers (both commanded to
@@ -282,6 +305,14 @@ def execute(spec_json):
         for b in range(robot.getNumBodyNodes())
         if robot.getBodyNode(b).getNumShapeNodes() > 0 and robot.getBodyNode(b).getName() != base_body.getName()
     ]
+    # soft-finger torsion (the pads' contact patches resist twisting about the closing
+    # axis, which DART's point contacts do not): while both fingers touch the target, a
+    # torque about that axis holds the target's twist relative to the fingers, a stiff
+    # spring-damper up to `torsion_limit` N·m, beyond which it slides at that limit
+    torsion_limit = float(r.get("torsion_limit", 0.0))
+    finger_bodies = [robot.getBodyNode(name) for name in r["finger_links"]]
+    finger_axis = np.asarray(r.get("finger_axis", [0.0, 1.0, 0.0]), dtype=float)
+    twist = 0.0
     first_contact = {}
     heights = []
     record = bool(spec.get("record", False))
@@ -312,6 +343,7 @@ def execute(spec_json):
         closing = closing or phase == "close"
         result = world.getLastCollisionResult()
         touched = any(result.inCollision(b) for b in watched)
+        on_target = set()
         for c in result.getContacts() if touched else ():
             b1 = _body_owner(c.collisionObject1.getShapeFrame())
             b2 = _body_owner(c.collisionObject2.getShapeFrame())
@@ -326,8 +358,14 @@ def execute(spec_json):
             if s1 != robot.getName() or b1.getName() == base_body.getName():
                 continue
             if b2.getName() == target_body.getName() and s2 == skels[target].getName():
+                if n1 in r["finger_links"]:
+                    on_target.add(n1)
                 continue
             first_contact.setdefault(phase, {"link": n1, "with": s2, "time": t})
+        if torsion_limit > 0.0 and len(on_target) == len(finger_bodies):
+            twist = _torsion(target_body, finger_bodies, finger_axis, twist, torsion_limit, dt)
+        else:
+            twist = 0.0
         if step % record_every == 0:
             if record:
                 frames.append(
