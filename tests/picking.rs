@@ -185,7 +185,8 @@ fn check_recording(ep: &common::Episode, report: &PickReport, robot: &RobotModel
 /// A long ellipsoid held 3 cm off its centre touches each pad at one point. Without the
 /// soft-finger torsion (`torsion_patch_radius` 0) it swings about the line between the
 /// contacts as it is lifted, as DART's point contacts let it; with the default 5 mm
-/// patches it stays as it was grasped and is held.
+/// patches it stays as it was grasped and is held; with patches too small for its
+/// weight's torque it turns.
 #[test]
 fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
     use std::f64::consts::{FRAC_PI_2, PI};
@@ -294,4 +295,8 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
     assert_eq!(report.outcome, PickOutcome::Success, "{report:?}");
     assert!(held.max_rotation_deg < 3.0, "{held:?}");
     assert!(held.after_lift_start > 1.0, "{held:?}");
+    // a 0.5 mm patch holds ~10 mN·m against the ~28 mN·m of the weight 3 cm off the
+    // line: the target slides round at that limit
+    let (_, slid) = run(0.0005);
+    assert!(slid.max_rotation_deg > 10.0, "{slid:?}");
 }

@@ -41,10 +41,11 @@ pub struct PickParams {
     pub finger_force_range: (f64, f64),
     /// Soft-finger contact: the radius of each pad's contact patch, metres. While both
     /// fingers touch the target, twisting it about the closing axis takes a torque up
-    /// to 2 × μ × squeeze force × ⅔ × this (a uniformly pressed disc per finger), which
-    /// DART's point contacts lack: without it a target held off its centre of mass
-    /// swings about the line between the contacts. 0 turns it off. Default 5 mm, a
-    /// rubber pad pressed with tens of newtons (not fitted to the benchmark).
+    /// to μ × ⅔ × this × the pads' normal forces on it (a uniformly pressed disc per
+    /// pad; the forces of DART's last step), which DART's point contacts lack: without
+    /// it a target held off its centre of mass swings about the line between the
+    /// contacts. 0 turns it off. Default 5 mm, a rubber pad pressed with tens of
+    /// newtons (not fitted to the benchmark).
     pub torsion_patch_radius: f64,
     /// Position feedback of the arm servos, 1/s.
     pub kp: f64,
@@ -384,7 +385,7 @@ pub fn execute_plan(
             "effort": effort,
             "finger_force": finger_force,
             "finger_axis": finger_axis,
-            "torsion_limit": 2.0 * mu * finger_force * 2.0 / 3.0 * params.torsion_patch_radius,
+            "torsion_per_newton": mu * 2.0 / 3.0 * params.torsion_patch_radius,
             "mimic_force": 10.0 * fmax,
             "friction": params.finger_friction,
             "kp": params.kp,

@@ -308,8 +308,9 @@ def execute(spec_json):
     # soft-finger torsion (the pads' contact patches resist twisting about the closing
     # axis, which DART's point contacts do not): while both fingers touch the target, a
     # torque about that axis holds the target's twist relative to the fingers, a stiff
-    # spring-damper up to `torsion_limit` N·m, beyond which it slides at that limit
-    torsion_limit = float(r.get("torsion_limit", 0.0))
+    # spring-damper up to `torsion_per_newton` × the pads' normal forces on the target
+    # (the last step's contact forces), beyond which it slides at that limit
+    torsion_per_newton = float(r.get("torsion_per_newton", 0.0))
     finger_bodies = [robot.getBodyNode(name) for name in r["finger_links"]]
     finger_axis = np.asarray(r.get("finger_axis", [0.0, 1.0, 0.0]), dtype=float)
     twist = 0.0
@@ -343,7 +344,7 @@ def execute(spec_json):
         closing = closing or phase == "close"
         result = world.getLastCollisionResult()
         touched = any(result.inCollision(b) for b in watched)
-        on_target = set()
+        on_target = {}
         for c in result.getContacts() if touched else ():
             b1 = _body_owner(c.collisionObject1.getShapeFrame())
             b2 = _body_owner(c.collisionObject2.getShapeFrame())
@@ -359,11 +360,13 @@ def execute(spec_json):
                 continue
             if b2.getName() == target_body.getName() and s2 == skels[target].getName():
                 if n1 in r["finger_links"]:
-                    on_target.add(n1)
+                    push = abs(float(np.dot(c.force, c.normal)))
+                    on_target[n1] = on_target.get(n1, 0.0) + push
                 continue
             first_contact.setdefault(phase, {"link": n1, "with": s2, "time": t})
-        if torsion_limit > 0.0 and len(on_target) == len(finger_bodies):
-            twist = _torsion(target_body, finger_bodies, finger_axis, twist, torsion_limit, dt)
+        if torsion_per_newton > 0.0 and len(on_target) == len(finger_bodies):
+            limit = torsion_per_newton * sum(on_target.values())
+            twist = _torsion(target_body, finger_bodies, finger_axis, twist, limit, dt)
         else:
             twist = 0.0
         if step % record_every == 0:
