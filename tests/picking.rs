@@ -270,17 +270,9 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
             &params,
         )
         .expect("DART runs");
-        let motion = motion_in_hand(
-            &report,
-            &plan,
-            &robot,
-            &robot_base_pose(),
-            &scene,
-            0,
-            "tcp",
-        )
-        .expect("known target and link")
-        .expect("poses kept after the lift began");
+        let motion = motion_in_hand(&report, &plan, &robot, &robot_base_pose(), &scene, 0, "tcp")
+            .expect("known target and link")
+            .expect("poses kept after the lift began");
         (report, motion)
     };
     let (point_contacts, swung) = run(0.0);
