@@ -292,3 +292,29 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
     let (_, slid) = run(0.0005);
     assert!(slid.max_rotation_deg > 10.0, "{slid:?}");
 }
+
+/// A negative or NaN soft-finger patch is a typed error that names the field, before
+/// anything runs (no DART needed).
+#[test]
+fn a_bad_torsion_patch_radius_is_refused() {
+    use tog::sim::{SceneParams, TabletopScene};
+    let scene = TabletopScene::generate(0, &SceneParams::default()).expect("valid params");
+    let plan = GraspPlan::failed(PlanOutcome::NoFeasibleGrasp, Vec::new());
+    for r in [-0.001, f64::NAN, f64::INFINITY] {
+        let params = PickParams {
+            torsion_patch_radius: r,
+            ..PickParams::default()
+        };
+        let err = execute_plan(
+            &scene,
+            0,
+            &plan,
+            &RobotModel::ur5e_2f85(),
+            UR5E_2F85_URDF,
+            &robot_base_pose(),
+            &params,
+        )
+        .expect_err("a bad radius");
+        assert!(err.to_string().contains("torsion_patch_radius"), "{err}");
+    }
+}

@@ -274,6 +274,13 @@ pub fn execute_plan(
     base: &Isometry3<f64>,
     params: &PickParams,
 ) -> Result<PickReport> {
+    let r = params.torsion_patch_radius;
+    if !(r.is_finite() && r >= 0.0) {
+        return Err(Error::invalid_argument(
+            "params",
+            format!("torsion_patch_radius must be ≥ 0 m (0 turns the soft fingers off), not {r}"),
+        ));
+    }
     let Some(traj) = &plan.trajectory else {
         return Ok(PickReport {
             outcome: PickOutcome::NoFeasiblePlan,
