@@ -340,18 +340,21 @@ pub fn execute_plan(
         ));
     };
     let finger_name = names[finger_dof].to_string();
-    let finger_links: Vec<String> = robot
+    let finger_joints: Vec<_> = robot
         .joints()
         .iter()
         .filter(|j| j.name == finger_name || j.name == mimic_name)
+        .collect();
+    let finger_links: Vec<String> = finger_joints
+        .iter()
         .map(|j| robot.links()[j.child].name.clone())
         .collect();
-    // the closing axis in the first finger's frame (its prismatic joint's axis)
-    let finger_axis: Vec<f64> = robot
-        .joints()
-        .iter()
-        .find(|j| finger_links.first() == Some(&robot.links()[j.child].name))
-        .map_or(vec![0.0, 1.0, 0.0], |j| j.axis.iter().copied().collect());
+    // the closing axis in the first finger's frame (its prismatic joint's axis; the
+    // driven finger's joint is always among them)
+    let finger_axis: Vec<f64> = finger_joints
+        .first()
+        .map(|j| j.axis.iter().copied().collect())
+        .unwrap_or_default();
     let objects: Vec<serde_json::Value> = scene
         .objects
         .iter()

@@ -310,9 +310,9 @@ def execute(spec_json):
     # torque about that axis holds the target's twist relative to the fingers, a stiff
     # spring-damper up to `torsion_per_newton` × the pads' normal forces on the target
     # (the last step's contact forces), beyond which it slides at that limit
-    torsion_per_newton = float(r.get("torsion_per_newton", 0.0))
+    torsion_per_newton = float(r["torsion_per_newton"])
     finger_bodies = [robot.getBodyNode(name) for name in r["finger_links"]]
-    finger_axis = np.asarray(r.get("finger_axis", [0.0, 1.0, 0.0]), dtype=float)
+    finger_axis = np.asarray(r["finger_axis"], dtype=float)
     twist = 0.0
     first_contact = {}
     heights = []
