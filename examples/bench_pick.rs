@@ -25,7 +25,8 @@
 //! base: the defaults with a 15 cm lift), `--pick-config '{"torsion_patch_radius": 0.005}'`
 //! fields of the execution's `PickParams`. With
 //! `RUST_LOG=bench_pick=debug` every episode also logs its executed grasp (score, width,
-//! tilt, the target's points between the jaws), how the fingers ended, how the target
+//! tilt, the target's points between the jaws), how the fingers ended and how far their
+//! first pushes on the target pointed off the closing axis (`touch_deg`), how the target
 //! turned and shifted in the hand after the lift began (`motion_in_hand`), and every grasp
 //! the planner rejected and why. Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
@@ -577,6 +578,11 @@ fn log_executed(
         fingers_mm = ?report.finger_positions.iter().map(|p| (1e4 * p).round() / 10.0).collect::<Vec<_>>(),
         held = ?report.held,
         contacts = ?report.contacts,
+        touch_deg = ?report
+            .finger_touches
+            .values()
+            .map(|t| t.angle_deg.round())
+            .collect::<Vec<_>>(),
         "executed"
     );
     Ok(())

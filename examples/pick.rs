@@ -20,7 +20,9 @@
 //! `episode.mcap` (the observation, the grasps, the robot and objects moving over the
 //! pick, for Foxglove: see `tog_sim::record`) and `summary.json` (`{"seed","split","cue",
 //! "camera","target_id","target","detector","n_grasps","plan","rejections":[{"grasp",
-//! "class","reason"}],"outcome","target_lift_m","held","ms":{…}}`), and prints it; when
+//! "class","reason"}],"outcome","target_lift_m","held","finger_force_n",
+//! "finger_touch_deg":{FINGER: DEG},"ms":{…}}`; `finger_touch_deg`: how far each finger's
+//! first push on the target pointed off its closing axis), and prints it; when
 //! no grasp could be planned it also prints why the planner turned each one down.
 
 mod common;
@@ -358,6 +360,13 @@ fn main() -> Result<()> {
         "target_lift_m": report.as_ref().map(|r| (r.target_lift * 1e4).round() / 1e4),
         "held": report.as_ref().map(|r| r.held.clone()),
         "finger_force_n": report.as_ref().map(|r| r.finger_force),
+        // how far each finger's first push on the target pointed off its closing axis
+        "finger_touch_deg": report.as_ref().map(|r| {
+            r.finger_touches
+                .iter()
+                .map(|(link, t)| (link.clone(), (t.angle_deg * 10.0).round() / 10.0))
+                .collect::<std::collections::BTreeMap<_, _>>()
+        }),
         "ms": ms,
     });
     std::fs::write(

@@ -293,6 +293,100 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
     assert!(slid.max_rotation_deg > 10.0, "{slid:?}");
 }
 
+/// `PickReport::finger_touches` says how squarely the pads met the target: a ball
+/// grasped at its equator is pushed along the closing axis, one grasped with the
+/// fingertips 15 mm above its centre is met by the fingertips' edges on its upper half,
+/// where the surface normal points asin(15 / 30) = 30° off the axis.
+#[test]
+fn finger_touches_tell_a_square_contact_from_an_oblique_one() {
+    use std::f64::consts::PI;
+    use tog::core::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+    use tog::core::{Grasp, GraspSet};
+    use tog::planning::{PlanRequest, Planner, PlanningScene, RobotState};
+    use tog::sim::{ObjectShape, SceneObject, TabletopScene};
+
+    if !dart_or_skip("finger_touches_tell_a_square_contact_from_an_oblique_one") {
+        return;
+    }
+    let r = 0.03;
+    let mut points = Vec::new();
+    for i in 0..=24 {
+        let polar = PI * f64::from(i) / 24.0;
+        for j in 0..48 {
+            let azimuth = 2.0 * PI * f64::from(j) / 48.0;
+            points.push(Point3::new(
+                r * polar.sin() * azimuth.cos(),
+                r * polar.sin() * azimuth.sin(),
+                r * polar.cos(),
+            ));
+        }
+    }
+    let shape = ObjectShape::convex(&points).expect("a ball's points span a volume");
+    let scene = TabletopScene {
+        seed: 0,
+        objects: vec![SceneObject::new(
+            0,
+            shape,
+            "ball",
+            Isometry3::from_parts(Translation3::new(0.05, 0.0, r), UnitQuaternion::identity()),
+            ("red", [200, 40, 40]),
+        )],
+    };
+    let world_to_base = robot_base_pose().inverse();
+    let planner = planner();
+    let robot = RobotModel::ur5e_2f85();
+    // top-down, closing along x, the fingertips `tips` above the table
+    let touches = |tips: f64| {
+        let depth = 0.02;
+        let grasp = Grasp::from_axes(
+            &Point3::new(0.05, 0.0, tips + depth),
+            &-Vector3::z(),
+            &Vector3::x(),
+            0.08,
+            depth,
+            1.0,
+        )
+        .expect("orthogonal axes");
+        let plan = planner
+            .plan(&PlanRequest {
+                grasps: &GraspSet::from(vec![grasp]),
+                camera_to_base: &world_to_base,
+                state: &RobotState::of(planner.robot(), &common::HOME),
+                scene: &PlanningScene {
+                    points: Vec::new(),
+                    boxes: vec![scene.table_obstacle(&world_to_base)],
+                    target_points: Vec::new(),
+                },
+            })
+            .expect("a valid request");
+        assert!(plan.is_planned(), "{:?}", plan.rejections);
+        let report = execute_plan(
+            &scene,
+            0,
+            &plan,
+            &robot,
+            UR5E_2F85_URDF,
+            &robot_base_pose(),
+            &PickParams::default(),
+        )
+        .expect("DART runs");
+        report.finger_touches
+    };
+    // the fingertips 1 cm below the centre: the pads' faces meet the equator
+    let square = touches(r - 0.01);
+    assert!(!square.is_empty(), "no finger pushed the ball");
+    for (link, t) in &square {
+        assert!(t.angle_deg < 8.0, "{link}: {t:?}");
+        assert!(t.force > 0.0 && t.time > 0.0, "{link}: {t:?}");
+    }
+    // 15 mm above it: the fingertips' edges meet the upper half
+    let oblique = touches(r + 0.015);
+    assert!(!oblique.is_empty(), "no finger pushed the ball");
+    for (link, t) in &oblique {
+        assert!((20.0..40.0).contains(&t.angle_deg), "{link}: {t:?}");
+    }
+}
+
 /// A negative or NaN soft-finger patch is a typed error that names the field, before
 /// anything runs (no DART needed).
 #[test]

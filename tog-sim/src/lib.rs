@@ -46,7 +46,8 @@ pub use hand::{HandParams, HandPart, PointingHand};
 pub use objects::{ObjectModel, Split, library, model, models_of};
 #[cfg(feature = "dart")]
 pub use pick::{
-    HandMotion, PickFrame, PickOutcome, PickParams, PickReport, execute_plan, motion_in_hand,
+    FingerTouch, HandMotion, PickFrame, PickOutcome, PickParams, PickReport, execute_plan,
+    motion_in_hand,
 };
 #[cfg(feature = "mcap")]
 pub use record::{EpisodeRecording, record_episode};

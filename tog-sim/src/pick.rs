@@ -233,8 +233,25 @@ pub struct PickReport {
     pub finger_positions: Vec<f64>,
     /// The robot's first contact with something other than the target, per phase.
     pub contacts: BTreeMap<String, (String, String)>,
+    /// Each finger's first push on the target from the close on, by finger link; a
+    /// finger that never pushed it is absent.
+    pub finger_touches: BTreeMap<String, FingerTouch>,
     /// Poses over time, when [`PickParams::record`] was set.
     pub frames: Vec<PickFrame>,
+}
+
+/// A finger's first push on the target ([`PickReport::finger_touches`]): the first step
+/// from the close on at which one of its contacts with the target carries a normal force.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+pub struct FingerTouch {
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// The angle between that contact's normal and the finger's closing axis, degrees: 0
+    /// when the pad presses on a face square to it; beyond the friction cone (atan μ) the
+    /// squeeze pushes the target sideways out of the grasp.
+    pub angle_deg: f64,
+    /// The contact's normal force, N.
+    pub force: f64,
 }
 
 #[derive(Deserialize)]
@@ -247,6 +264,7 @@ struct Contact {
 struct Reply {
     time: f64,
     first_contact: BTreeMap<String, Contact>,
+    first_touch: BTreeMap<String, FingerTouch>,
     z_start: Vec<f64>,
     z_end: Vec<f64>,
     z_max: Vec<f64>,
@@ -291,6 +309,7 @@ pub fn execute_plan(
             sim_time: 0.0,
             finger_positions: Vec::new(),
             contacts: BTreeMap::new(),
+            finger_touches: BTreeMap::new(),
             frames: Vec::new(),
         });
     };
@@ -481,6 +500,7 @@ pub fn execute_plan(
         sim_time: reply.time,
         finger_positions: reply.finger_positions,
         contacts,
+        finger_touches: reply.first_touch,
         frames,
     })
 }

@@ -246,8 +246,10 @@ def execute(spec_json):
     """Runs a joint trajectory on the robot in a scene: velocity servos with position
     feedback on every arm joint, force-limited servos on the fingers (both commanded to
     the trajectory's opening), then holds the last waypoint for `hold_time`. Reports, per
-    phase, the robot's first contact with anything but the target, the objects' heights
-    over time, and what sits between the fingers at the end."""
+    phase, the robot's first contact with anything but the target, each finger's first
+    push on the target from the close on (how far its contact normal points off the
+    closing axis), the objects' heights over time, and what sits between the fingers at
+    the end."""
     spec = json.loads(spec_json)
     world, skels = _world(spec)
     r = spec["robot"]
@@ -315,6 +317,7 @@ def execute(spec_json):
     finger_axis = np.asarray(r["finger_axis"], dtype=float)
     twist = 0.0
     first_contact = {}
+    first_touch = {}
     heights = []
     record = bool(spec.get("record", False))
     record_every = max(1, int(spec.get("record_every", 20)))
@@ -362,6 +365,12 @@ def execute(spec_json):
                 if n1 in r["finger_links"]:
                     push = abs(float(np.dot(c.force, c.normal)))
                     on_target[n1] = on_target.get(n1, 0.0) + push
+                    if closing and push > 1e-3 and n1 not in first_touch:
+                        # the pad's first push on the target from the close on: how far
+                        # off the finger's closing axis the contact normal points
+                        axis = b1.getWorldTransform().rotation() @ finger_axis
+                        cos = abs(float(np.dot(c.normal, axis))) / max(float(np.linalg.norm(c.normal)), 1e-12)
+                        first_touch[n1] = {"time": t, "angle_deg": float(np.degrees(np.arccos(min(cos, 1.0)))), "force": push}
                 continue
             first_contact.setdefault(phase, {"link": n1, "with": s2, "time": t})
         if torsion_per_newton > 0.0 and len(on_target) == len(finger_bodies):
@@ -395,6 +404,7 @@ def execute(spec_json):
         {
             "time": t,
             "first_contact": first_contact,
+            "first_touch": first_touch,
             "z_start": z0,
             "z_end": z1,
             "z_max": np.max(np.asarray(heights), axis=0).tolist() if heights else z1,
