@@ -31,9 +31,12 @@
 //! the planner rejected and why. Prints successes / episodes
 //! and the failure classes, writes a bar chart (`--png`), and with `--json` ends with
 //! `{"detector","guidance","episodes","successes","success_rate","failures":{CLASS: N},
-//! "s_per_episode","camera","shard","grasps_per_episode","rejections","ms_per_episode",
-//! "tognet_config","planner_config","pick_config","weights"}`
+//! "s_per_episode","camera","shard","grasps_per_episode","rejections","touches",
+//! "ms_per_episode","tognet_config","planner_config","pick_config","weights"}`
 //! (`rejections`: every rejection of the episodes that ended without a plan, by kind@stage;
+//! `touches`: the executed episodes by the larger of the fingers' first-touch angles off
+//! the closing axis (`PickReport::finger_touches`), `{"00-10": [PICKED, EXECUTED], …,
+//! "45+": […], "none": […]}`, also printed;
 //! `ms_per_episode`: wall-clock time per stage, the scene's settling and render shared out
 //! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
 //! and any number of detector × guidance runs) per (detector, guidance, camera), prints a
@@ -194,6 +197,8 @@ struct Run {
     shards: Vec<String>,
     grasps: f64,
     rejections: BTreeMap<String, usize>,
+    /// first-touch bucket → [picked, executed]
+    touches: BTreeMap<String, [usize; 2]>,
     /// stage → summed milliseconds (per-episode means × episodes)
     ms: BTreeMap<String, f64>,
     /// The detector and planner settings of the lines summed (lines older than the
@@ -253,6 +258,14 @@ fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
                         c.as_u64().unwrap_or(0) as usize;
                 }
             }
+            if let Some(f) = v["touches"].as_object() {
+                for (k, c) in f {
+                    let e = run.touches.entry(k.clone()).or_insert([0, 0]);
+                    for (i, x) in e.iter_mut().enumerate() {
+                        *x += c.get(i).and_then(serde_json::Value::as_u64).unwrap_or(0) as usize;
+                    }
+                }
+            }
             if let Some(f) = v["ms_per_episode"].as_object() {
                 for (k, ms) in f {
                     *run.ms.entry(k.clone()).or_default() += ms.as_f64().unwrap_or(0.0) * n as f64;
@@ -281,6 +294,16 @@ fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
             run.seconds / run.episodes.max(1) as f64
         );
     }
+    if runs.values().any(|r| !r.touches.is_empty()) {
+        println!();
+        println!(
+            "| detector + guidance (camera) | executed grasps by first touch off the closing axis, picked / executed |"
+        );
+        println!("|---|---|");
+        for ((det, guid, cam), run) in &runs {
+            println!("| {det} + {guid} ({cam}) | {} |", touch_line(&run.touches));
+        }
+    }
     for ((det, guid, cam), run) in &runs {
         let failures: BTreeMap<&String, &usize> = run
             .classes
@@ -298,6 +321,7 @@ fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
                 "shards": run.shards,
                 "grasps_per_episode": run.grasps / run.episodes.max(1) as f64,
                 "rejections": run.rejections,
+                "touches": run.touches,
                 "ms_per_episode": run.ms.iter()
                     .map(|(k, ms)| (k.clone(), ms / run.episodes.max(1) as f64))
                     .collect::<BTreeMap<_, _>>(),
@@ -421,7 +445,7 @@ fn episode(
         execution,
     }: &Pipeline,
     timing: &mut Timing,
-) -> Result<(String, usize, Vec<String>)> {
+) -> Result<Episode> {
     let world_to_base = robot_base_pose().inverse();
     let camera_to_base = *frame
         .camera_to_base()
@@ -430,7 +454,12 @@ fn episode(
     let grasps: GraspSet = det.detect(frame, target)?;
     timing.detect += t.elapsed().as_secs_f64();
     if grasps.is_empty() {
-        return Ok(("no_grasp".into(), 0, Vec::new()));
+        return Ok(Episode {
+            class: "no_grasp".into(),
+            grasps: 0,
+            rejections: Vec::new(),
+            touch: None,
+        });
     }
     let t = Instant::now();
     let planning_scene = PlanningScene::from_frame(
@@ -495,7 +524,61 @@ fn episode(
             );
         }
     }
-    Ok((report.outcome.class().to_string(), grasps.len(), rejections))
+    // a plan without a trajectory never reached DART
+    let touch = plan.trajectory.is_some().then(|| {
+        report
+            .finger_touches
+            .values()
+            .map(|t| t.angle_deg)
+            .reduce(f64::max)
+    });
+    Ok(Episode {
+        class: report.outcome.class().to_string(),
+        grasps: grasps.len(),
+        rejections,
+        touch,
+    })
+}
+
+/// What one episode gave.
+struct Episode {
+    class: String,
+    /// The detector's grasps.
+    grasps: usize,
+    /// Every rejection, when nothing was planned.
+    rejections: Vec<String>,
+    /// For an executed plan: the larger of the fingers' first-touch angles, degrees
+    /// (`None` when no finger pushed the target).
+    touch: Option<Option<f64>>,
+}
+
+/// The upper edges of the first-touch buckets, degrees (the last is open).
+const TOUCH_EDGES: [f64; 4] = [10.0, 20.0, 30.0, 45.0];
+
+/// The bucket of an executed episode's larger first-touch angle (`None`: no finger
+/// pushed the target): `"00-10"`, `"10-20"`, `"20-30"`, `"30-45"`, `"45+"` or `"none"`,
+/// names that sort in angle order.
+fn touch_bucket(angle: Option<f64>) -> String {
+    let Some(a) = angle else {
+        return "none".into();
+    };
+    let mut lo = 0.0;
+    for hi in TOUCH_EDGES {
+        if a < hi {
+            return format!("{lo:02}-{hi:02}");
+        }
+        lo = hi;
+    }
+    format!("{lo:02}+")
+}
+
+/// `picked / executed` per first-touch bucket, in one line.
+fn touch_line(touches: &BTreeMap<String, [usize; 2]>) -> String {
+    touches
+        .iter()
+        .map(|(k, [p, n])| format!("{k}°: {p}/{n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Logs (at debug) the executed grasp and the target's observed points in its frame:
@@ -711,6 +794,8 @@ fn main() -> Result<()> {
     // every rejection in the episodes that ended without a plan, by kind and stage
     let mut rejections: BTreeMap<String, usize> = BTreeMap::new();
     let mut grasps_total = 0usize;
+    // executed episodes by first-touch bucket: [picked, executed]
+    let mut touches: BTreeMap<String, [usize; 2]> = BTreeMap::new();
     let mut guidance_tally = GuidanceTally::default();
     let mut timing = Timing::default();
     let t0 = Instant::now();
@@ -787,12 +872,17 @@ fn main() -> Result<()> {
                     "no_grasp".to_string()
                 }
                 Ok(target) => match episode(&scene, &frame, &target, o.id, pipeline, &mut timing) {
-                    Ok((c, n, why)) => {
-                        grasps_total += n;
-                        for r in why {
+                    Ok(ep) => {
+                        grasps_total += ep.grasps;
+                        for r in ep.rejections {
                             *rejections.entry(r).or_default() += 1;
                         }
-                        c
+                        if let Some(angle) = ep.touch {
+                            let e = touches.entry(touch_bucket(angle)).or_insert([0, 0]);
+                            e[0] += usize::from(ep.class == "success");
+                            e[1] += 1;
+                        }
+                        ep.class
                     }
                     Err(e) => {
                         tracing::warn!(seed, id = o.id, "episode failed: {e}");
@@ -843,6 +933,11 @@ fn main() -> Result<()> {
     );
     println!("time per episode, ms: {}", timing.per_episode_ms(episodes));
     println!(
+        "executed grasps by their first touch off the closing axis (the larger of the two \
+         fingers'), picked / executed: {}",
+        touch_line(&touches)
+    );
+    println!(
         "{:.1} grasps per episode; rejections in the no_feasible_plan episodes: {rejections:?}",
         grasps_total as f64 / episodes.max(1) as f64
     );
@@ -867,6 +962,7 @@ fn main() -> Result<()> {
                 "shard": format!("{}/{}", args.shard.0, args.shard.1),
                 "grasps_per_episode": grasps_total as f64 / episodes.max(1) as f64,
                 "rejections": rejections,
+                "touches": touches,
                 "ms_per_episode": timing.per_episode_ms(episodes),
                 "tognet_config": args.tognet_config,
                 "planner_config": args.planner_config,

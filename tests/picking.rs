@@ -187,37 +187,32 @@ fn check_recording(ep: &common::Episode, report: &PickReport, robot: &RobotModel
 /// contacts as it is lifted, as DART's point contacts let it; with the default 5 mm
 /// patches it stays as it was grasped and is held; with patches too small for its
 /// weight's torque it turns.
-#[test]
-fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
-    use std::f64::consts::{FRAC_PI_2, PI};
-    use tog::core::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-    use tog::core::{Grasp, GraspSet};
-    use tog::planning::{PlanRequest, Planner, PlanningScene, RobotState};
-    use tog::sim::{ObjectShape, SceneObject, TabletopScene, motion_in_hand};
-
-    if !dart_or_skip("soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging") {
-        return;
-    }
-    // semi-axes 6 × 2.5 × 2.5 cm, long axis along the world's y, resting on the table
-    let (a, b) = (0.06, 0.025);
+/// A scene of one red convex ellipsoid (id 0) with these semi-axes along its x, y and z,
+/// sampled on `rings` + 1 polar rings about its x axis of 2 × `rings` points each, at
+/// `pose` in the world.
+fn lone_ellipsoid(
+    semi_axes: [f64; 3],
+    rings: u32,
+    pose: tog::core::nalgebra::Isometry3<f64>,
+) -> tog::sim::TabletopScene {
+    use std::f64::consts::PI;
+    use tog::core::nalgebra::Point3;
+    use tog::sim::{ObjectShape, SceneObject, TabletopScene};
+    let [a, b, c] = semi_axes;
     let mut points = Vec::new();
-    for i in 0..=16 {
-        let polar = PI * f64::from(i) / 16.0;
-        for j in 0..32 {
-            let azimuth = 2.0 * PI * f64::from(j) / 32.0;
+    for i in 0..=rings {
+        let polar = PI * f64::from(i) / f64::from(rings);
+        for j in 0..2 * rings {
+            let azimuth = PI * f64::from(j) / f64::from(rings);
             points.push(Point3::new(
                 a * polar.cos(),
                 b * polar.sin() * azimuth.cos(),
-                b * polar.sin() * azimuth.sin(),
+                c * polar.sin() * azimuth.sin(),
             ));
         }
     }
-    let pose = Isometry3::from_parts(
-        Translation3::new(0.05, 0.0, b),
-        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2),
-    );
     let shape = ObjectShape::convex(&points).expect("an ellipsoid's points span a volume");
-    let scene = TabletopScene {
+    TabletopScene {
         seed: 0,
         objects: vec![SceneObject::new(
             0,
@@ -226,7 +221,69 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
             pose,
             ("red", [200, 40, 40]),
         )],
-    };
+    }
+}
+
+/// Runs `plan` on object 0 of `scene` in DART, the UR5e + 2F-85 at the benchmark's base.
+fn execute_on_table(
+    scene: &tog::sim::TabletopScene,
+    plan: &GraspPlan,
+    params: &PickParams,
+) -> PickReport {
+    execute_plan(
+        scene,
+        0,
+        plan,
+        &RobotModel::ur5e_2f85(),
+        UR5E_2F85_URDF,
+        &robot_base_pose(),
+        params,
+    )
+    .expect("DART runs")
+}
+
+/// Plans `grasp` (world frame) with only the table around: the scene's one object is
+/// the target, and the planning scene has no cloud.
+fn plan_alone_on_table(
+    planner: &QpPlanner,
+    scene: &tog::sim::TabletopScene,
+    grasp: tog::core::Grasp,
+) -> GraspPlan {
+    use tog::planning::{PlanRequest, Planner, PlanningScene, RobotState};
+    let world_to_base = robot_base_pose().inverse();
+    let plan = planner
+        .plan(&PlanRequest {
+            grasps: &tog::core::GraspSet::from(vec![grasp]),
+            camera_to_base: &world_to_base,
+            state: &RobotState::of(planner.robot(), &common::HOME),
+            scene: &PlanningScene {
+                points: Vec::new(),
+                boxes: vec![scene.table_obstacle(&world_to_base)],
+                target_points: Vec::new(),
+            },
+        })
+        .expect("a valid request");
+    assert!(plan.is_planned(), "{:?}", plan.rejections);
+    plan
+}
+
+#[test]
+fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
+    use std::f64::consts::FRAC_PI_2;
+    use tog::core::Grasp;
+    use tog::core::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+    use tog::sim::motion_in_hand;
+
+    if !dart_or_skip("soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging") {
+        return;
+    }
+    // semi-axes 6 × 2.5 × 2.5 cm, long axis along the world's y, resting on the table
+    let (a, b) = (0.06, 0.025);
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.05, 0.0, b),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), FRAC_PI_2),
+    );
+    let scene = lone_ellipsoid([a, b, b], 16, pose);
     // top-down, closing across it 3 cm from its centre, the fingertips 7 mm below its
     // widest section; the grasp in the world frame (the "camera" is the world)
     let grasp = Grasp::from_axes(
@@ -238,21 +295,7 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
         1.0,
     )
     .expect("orthogonal axes");
-    let world_to_base = robot_base_pose().inverse();
-    let planner = planner();
-    let plan = planner
-        .plan(&PlanRequest {
-            grasps: &GraspSet::from(vec![grasp]),
-            camera_to_base: &world_to_base,
-            state: &RobotState::of(planner.robot(), &common::HOME),
-            scene: &PlanningScene {
-                points: Vec::new(),
-                boxes: vec![scene.table_obstacle(&world_to_base)],
-                target_points: Vec::new(),
-            },
-        })
-        .expect("a valid request");
-    assert!(plan.is_planned(), "{:?}", plan.rejections);
+    let plan = plan_alone_on_table(&planner(), &scene, grasp);
     let robot = RobotModel::ur5e_2f85();
     let run = |radius: f64| {
         let params = PickParams {
@@ -260,16 +303,7 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
             record: true,
             ..PickParams::default()
         };
-        let report = execute_plan(
-            &scene,
-            0,
-            &plan,
-            &robot,
-            UR5E_2F85_URDF,
-            &robot_base_pose(),
-            &params,
-        )
-        .expect("DART runs");
+        let report = execute_on_table(&scene, &plan, &params);
         let motion = motion_in_hand(&report, &plan, &robot, &robot_base_pose(), &scene, 0, "tcp")
             .expect("known target and link")
             .expect("poses kept after the lift began");
@@ -299,42 +333,19 @@ fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
 /// where the surface normal points asin(15 / 30) = 30° off the axis.
 #[test]
 fn finger_touches_tell_a_square_contact_from_an_oblique_one() {
-    use std::f64::consts::PI;
+    use tog::core::Grasp;
     use tog::core::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-    use tog::core::{Grasp, GraspSet};
-    use tog::planning::{PlanRequest, Planner, PlanningScene, RobotState};
-    use tog::sim::{ObjectShape, SceneObject, TabletopScene};
 
     if !dart_or_skip("finger_touches_tell_a_square_contact_from_an_oblique_one") {
         return;
     }
     let r = 0.03;
-    let mut points = Vec::new();
-    for i in 0..=24 {
-        let polar = PI * f64::from(i) / 24.0;
-        for j in 0..48 {
-            let azimuth = 2.0 * PI * f64::from(j) / 48.0;
-            points.push(Point3::new(
-                r * polar.sin() * azimuth.cos(),
-                r * polar.sin() * azimuth.sin(),
-                r * polar.cos(),
-            ));
-        }
-    }
-    let shape = ObjectShape::convex(&points).expect("a ball's points span a volume");
-    let scene = TabletopScene {
-        seed: 0,
-        objects: vec![SceneObject::new(
-            0,
-            shape,
-            "ball",
-            Isometry3::from_parts(Translation3::new(0.05, 0.0, r), UnitQuaternion::identity()),
-            ("red", [200, 40, 40]),
-        )],
-    };
-    let world_to_base = robot_base_pose().inverse();
+    let scene = lone_ellipsoid(
+        [r; 3],
+        24,
+        Isometry3::from_parts(Translation3::new(0.05, 0.0, r), UnitQuaternion::identity()),
+    );
     let planner = planner();
-    let robot = RobotModel::ur5e_2f85();
     // top-down, closing along x, the fingertips `tips` above the table
     let touches = |tips: f64| {
         let depth = 0.02;
@@ -347,30 +358,8 @@ fn finger_touches_tell_a_square_contact_from_an_oblique_one() {
             1.0,
         )
         .expect("orthogonal axes");
-        let plan = planner
-            .plan(&PlanRequest {
-                grasps: &GraspSet::from(vec![grasp]),
-                camera_to_base: &world_to_base,
-                state: &RobotState::of(planner.robot(), &common::HOME),
-                scene: &PlanningScene {
-                    points: Vec::new(),
-                    boxes: vec![scene.table_obstacle(&world_to_base)],
-                    target_points: Vec::new(),
-                },
-            })
-            .expect("a valid request");
-        assert!(plan.is_planned(), "{:?}", plan.rejections);
-        let report = execute_plan(
-            &scene,
-            0,
-            &plan,
-            &robot,
-            UR5E_2F85_URDF,
-            &robot_base_pose(),
-            &PickParams::default(),
-        )
-        .expect("DART runs");
-        report.finger_touches
+        let plan = plan_alone_on_table(&planner, &scene, grasp);
+        execute_on_table(&scene, &plan, &PickParams::default()).finger_touches
     };
     // the fingertips 1 cm below the centre: the pads' faces meet the equator
     let square = touches(r - 0.01);
