@@ -40,7 +40,8 @@
 //! `ms_per_episode`: wall-clock time per stage, the scene's settling and render shared out
 //! over its episodes). `--merge FILE...` sums such lines (the shards of a run,
 //! and any number of detector × guidance runs) per (detector, guidance, camera), prints a
-//! table and one JSON line per group, and draws them all in one chart.
+//! table and one JSON line per group, and draws them all in one chart (`--png`), and the
+//! pick rate by first-touch angle in another (`--touch-png`).
 //! `--guidance-only` scores only the guidance: each target's mask against the object's
 //! visible pixels (mean precision and IoU, and how many masks are more than 10 % other
 //! pixels), without detecting, planning or executing:
@@ -106,6 +107,10 @@ struct Args {
     /// Bar chart of the outcome classes.
     #[arg(long, default_value = "out/bench_pick.png")]
     png: PathBuf,
+    /// With `--merge`: the pick rate by first-touch angle per run, as a chart (written
+    /// when the lines carry `touches`).
+    #[arg(long, default_value = "out/bench_pick_touch.png")]
+    touch_png: PathBuf,
     /// One JSON line last.
     #[arg(long)]
     json: bool,
@@ -206,7 +211,7 @@ struct Run {
     configs: std::collections::BTreeSet<(String, String, String, String)>,
 }
 
-fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
+fn merge(files: &[PathBuf], png: &Path, touch_png: &Path) -> Result<()> {
     let mut runs: BTreeMap<(String, String, String), Run> = BTreeMap::new();
     for file in files {
         let text = std::fs::read_to_string(file)
@@ -328,7 +333,17 @@ fn merge(files: &[PathBuf], png: &Path) -> Result<()> {
             })
         );
     }
+    if runs.values().any(|r| !r.touches.is_empty()) {
+        touch_chart(&runs, touch_png)?;
+    }
     table_chart(&runs, png)
+}
+
+/// A white `w` × `h` image with `title` in large type at its top left.
+fn titled_canvas(w: u32, h: u32, title: &str) -> RgbImage {
+    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
+    common::draw_text(&mut img, 10, 10, title, [0, 0, 0], 2);
+    img
 }
 
 /// One stacked bar per run: the share of each outcome class, success first.
@@ -338,15 +353,7 @@ fn table_chart(runs: &BTreeMap<(String, String, String), Run>, path: &Path) -> R
         (label_w + bar_w + 30) as u32,
         (70 + row_h * runs.len() as i64 + 70) as u32,
     );
-    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    common::draw_text(
-        &mut img,
-        10,
-        10,
-        "PICK SUCCESS IN DART PER DETECTOR + GUIDANCE",
-        [0, 0, 0],
-        2,
-    );
+    let mut img = titled_canvas(w, h, "PICK SUCCESS IN DART PER DETECTOR + GUIDANCE");
     for (r, ((det, guid, cam), run)) in runs.iter().enumerate() {
         let y = 50 + r as i64 * row_h;
         let label = format!("{det} + {guid} ({cam})").to_uppercase();
@@ -387,6 +394,62 @@ fn table_chart(runs: &BTreeMap<(String, String, String), Run>, path: &Path) -> R
             [0, 0, 0],
             1,
         );
+    }
+    common::save_png(&img, path)
+}
+
+/// One row per run: for each first-touch bucket, a bar of the pick rate of the executed
+/// grasps in it, with picked / executed under it.
+fn touch_chart(runs: &BTreeMap<(String, String, String), Run>, path: &Path) -> Result<()> {
+    let buckets: std::collections::BTreeSet<&String> =
+        runs.values().flat_map(|r| r.touches.keys()).collect();
+    let (label_w, cell_w, row_h) = (330i64, 110i64, 70i64);
+    let (w, h) = (
+        (label_w + cell_w * buckets.len() as i64 + 20) as u32,
+        (80 + row_h * runs.len() as i64 + 10) as u32,
+    );
+    let mut img = titled_canvas(w, h, "PICK RATE BY FIRST TOUCH OFF THE CLOSING AXIS");
+    for (i, b) in buckets.iter().enumerate() {
+        // the font has no plus sign
+        let label = match b.as_str() {
+            "none" => "NO TOUCH".to_string(),
+            b => match b.strip_suffix('+') {
+                Some(lo) => format!("{lo} DEG UP"),
+                None => format!("{b} DEG"),
+            },
+        };
+        common::draw_text(
+            &mut img,
+            label_w + i as i64 * cell_w,
+            50,
+            &label,
+            [0, 0, 0],
+            1,
+        );
+    }
+    for (r, ((det, guid, cam), run)) in runs.iter().enumerate() {
+        let y = 70 + r as i64 * row_h;
+        let label = format!("{det} + {guid} ({cam})").to_uppercase();
+        common::draw_text(&mut img, 10, y + 20, &label, [0, 0, 0], 1);
+        for (i, b) in buckets.iter().enumerate() {
+            let [picked, executed] = run.touches.get(*b).copied().unwrap_or([0, 0]);
+            let x = label_w + i as i64 * cell_w;
+            let full = row_h - 24;
+            let bh = (picked as f64 / executed.max(1) as f64 * full as f64).round() as i64;
+            for yy in y + full - bh..y + full {
+                for xx in x..x + cell_w - 30 {
+                    img.put_pixel(xx as u32, yy as u32, Rgb([46, 139, 87]));
+                }
+            }
+            common::draw_text(
+                &mut img,
+                x,
+                y + full + 4,
+                &format!("{picked}/{executed}"),
+                [0, 0, 0],
+                1,
+            );
+        }
     }
     common::save_png(&img, path)
 }
@@ -576,7 +639,10 @@ fn touch_bucket(angle: Option<f64>) -> String {
 fn touch_line(touches: &BTreeMap<String, [usize; 2]>) -> String {
     touches
         .iter()
-        .map(|(k, [p, n])| format!("{k}°: {p}/{n}"))
+        .map(|(k, [p, n])| {
+            let unit = if k == "none" { "" } else { "°" };
+            format!("{k}{unit}: {p}/{n}")
+        })
         .collect::<Vec<_>>()
         .join(", ")
 }
@@ -702,8 +768,7 @@ fn chart(
     path: &Path,
 ) -> Result<()> {
     let (w, h) = (900u32, 340u32);
-    let mut img = RgbImage::from_pixel(w, h, Rgb([255, 255, 255]));
-    common::draw_text(&mut img, 10, 10, &title.to_uppercase(), [0, 0, 0], 2);
+    let mut img = titled_canvas(w, h, &title.to_uppercase());
     let base = h as i64 - 60;
     for (i, c) in ORDER.iter().enumerate() {
         let n = classes.get(*c).copied().unwrap_or(0);
@@ -733,7 +798,7 @@ fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
     if !args.merge.is_empty() {
-        return merge(&args.merge, &args.png);
+        return merge(&args.merge, &args.png, &args.touch_png);
     }
     if !matches!(args.guidance.as_str(), "mask" | "click") {
         bail!("--guidance must be mask or click, not {:?}", args.guidance);
