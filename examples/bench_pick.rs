@@ -299,7 +299,9 @@ fn merge(files: &[PathBuf], png: &Path, touch_png: &Path) -> Result<()> {
             run.seconds / run.episodes.max(1) as f64
         );
     }
-    if runs.values().any(|r| !r.touches.is_empty()) {
+    // lines older than the touch buckets have none
+    let touched = runs.values().any(|r| !r.touches.is_empty());
+    if touched {
         println!();
         println!(
             "| detector + guidance (camera) | executed grasps by first touch off the closing axis, picked / executed |"
@@ -333,7 +335,7 @@ fn merge(files: &[PathBuf], png: &Path, touch_png: &Path) -> Result<()> {
             })
         );
     }
-    if runs.values().any(|r| !r.touches.is_empty()) {
+    if touched {
         touch_chart(&runs, touch_png)?;
     }
     table_chart(&runs, png)

@@ -182,11 +182,6 @@ fn check_recording(ep: &common::Episode, report: &PickReport, robot: &RobotModel
     assert!(z1 - z0 >= 0.1, "the recorded target rose {:.3} m", z1 - z0);
 }
 
-/// A long ellipsoid held 3 cm off its centre touches each pad at one point. Without the
-/// soft-finger torsion (`torsion_patch_radius` 0) it swings about the line between the
-/// contacts as it is lifted, as DART's point contacts let it; with the default 5 mm
-/// patches it stays as it was grasped and is held; with patches too small for its
-/// weight's torque it turns.
 /// A scene of one red convex ellipsoid (id 0) with these semi-axes along its x, y and z,
 /// sampled on `rings` + 1 polar rings about its x axis of 2 × `rings` points each, at
 /// `pose` in the world.
@@ -267,6 +262,11 @@ fn plan_alone_on_table(
     plan
 }
 
+/// A long ellipsoid held 3 cm off its centre touches each pad at one point. Without the
+/// soft-finger torsion (`torsion_patch_radius` 0) it swings about the line between the
+/// contacts as it is lifted, as DART's point contacts let it; with the default 5 mm
+/// patches it stays as it was grasped and is held; with patches too small for its
+/// weight's torque it turns.
 #[test]
 fn soft_finger_torsion_keeps_an_off_centre_grasp_from_swinging() {
     use std::f64::consts::FRAC_PI_2;
