@@ -299,7 +299,7 @@ fn main() -> Result<()> {
                 write_overlay(dir, scene_id, t.ann, &frame, &target, &target_result)?;
             }
             let scene_table =
-                precision_table(&eval_view(&view, &grasps, &params), params.scene_top_k);
+                precision_table(&eval_view(&view, &grasps, &params)?, params.scene_top_k);
             let r = results.entry(split).or_default();
             r.target.add(&target_table);
             r.scene.add(&scene_table);

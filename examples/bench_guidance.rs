@@ -448,7 +448,7 @@ fn main() -> Result<()> {
     let bar = common::progress(args.scenes, "scenes")?;
     for seed in args.seed..args.seed + args.scenes {
         let scene = TabletopScene::generate(seed, &scene_params)?;
-        let camera_pose = sample_camera_pose(seed, &ViewParams::default());
+        let camera_pose = sample_camera_pose(seed, &ViewParams::default())?;
         let clean = render_with_hand(&scene, &intrinsics, &camera_pose, None)?;
         let frame = sensor.apply(&clean.frame, seed)?;
         let labels = &clean.labels;

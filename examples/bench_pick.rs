@@ -889,7 +889,7 @@ fn main() -> Result<()> {
         let (camera, start) = match &wrist_view {
             Some((pose, q)) => (*pose, q.clone()),
             None => (
-                sample_camera_pose(seed, &ViewParams::default()),
+                sample_camera_pose(seed, &ViewParams::default())?,
                 HOME.to_vec(),
             ),
         };

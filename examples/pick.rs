@@ -140,7 +140,7 @@ fn main() -> Result<()> {
         }
         "scene" => (
             CameraIntrinsics::d435_640x480(),
-            sample_camera_pose(args.seed, &ViewParams::default()),
+            sample_camera_pose(args.seed, &ViewParams::default())?,
             HOME.to_vec(),
         ),
         other => bail!("--camera must be wrist or scene, not {other:?}"),

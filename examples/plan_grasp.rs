@@ -220,7 +220,7 @@ fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
     let scene = TabletopScene::generate(args.seed, &SceneParams::default())?;
-    let camera_pose = sample_camera_pose(args.seed, &ViewParams::default());
+    let camera_pose = sample_camera_pose(args.seed, &ViewParams::default())?;
     let intrinsics = CameraIntrinsics::d435_640x480();
     let rendered = render(&scene, &intrinsics, &camera_pose)?;
     let base_to_world = robot_base_pose().inverse();

@@ -82,7 +82,7 @@ fn zoom_on_target(
         Some(mask),
         &OverlayStyle::default(),
     );
-    let crop = outline.crop(u0, v0, SIDE, SIDE)?.upscaled(FACTOR);
+    let crop = outline.crop(u0, v0, SIDE, SIDE)?.upscaled(FACTOR)?;
     // pixel centres: old pixel u lands at FACTOR·u + (FACTOR − 1)/2 in the enlarged crop
     let k = intrinsics.cropped(u0, v0, crop.width() / FACTOR, crop.height() / FACTOR)?;
     let f = f64::from(FACTOR);
@@ -118,7 +118,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
 
     let scene = TabletopScene::generate(args.seed, &SceneParams::default())?;
-    let camera_pose = sample_camera_pose(args.seed, &ViewParams::default());
+    let camera_pose = sample_camera_pose(args.seed, &ViewParams::default())?;
     let intrinsics = CameraIntrinsics::d435_640x480();
     let rendered = render(&scene, &intrinsics, &camera_pose)?;
     let frame = &rendered.frame;
@@ -167,7 +167,7 @@ fn main() -> Result<()> {
         grasps.as_slice(),
         target_id.unwrap_or(u16::MAX),
         &gripper,
-    );
+    )?;
     let on_target = checks
         .iter()
         .filter(|c| c.distance_to_target <= ON_TARGET_M)

@@ -56,7 +56,7 @@ struct Args {
 fn main() -> Result<()> {
     let args = Args::parse();
     let scene = TabletopScene::generate(args.seed, &SceneParams::default())?;
-    let camera_pose = sample_camera_pose(args.seed, &ViewParams::default());
+    let camera_pose = sample_camera_pose(args.seed, &ViewParams::default())?;
     let intrinsics = CameraIntrinsics::d435_640x480();
     let params = HandParams::default();
 

@@ -33,7 +33,7 @@ use tog::core::burn::module::Module;
 use tog::core::burn::optim::{AdamWConfig, GradientsParams};
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
 use tog::core::tognet::augment::PatchSymmetry;
-use tog::core::tognet::dataset::{HeadTargets, LabelTies, RegionShard};
+use tog::core::tognet::dataset::{HeadTargets, LabelTies, PatchChannels, TrainingPatches};
 use tog::core::tognet::train::{
     LOSS_TERMS, LossWeights, load_checkpoint, losses, make_augmented_batch, make_batch,
     refine_anchors, save_checkpoint,
@@ -182,9 +182,13 @@ fn scene_of(path: &Path) -> Option<u32> {
         .ok()
 }
 
-/// The shards of every folder in `dirs` (in that order, each sorted by name) outside
-/// the `held_out` scene ids, appended into one.
-fn load_shards(dirs: &[PathBuf], held_out: &BTreeSet<u32>) -> Result<RegionShard> {
+/// The `channels` of the shards of every folder in `dirs` (in that order, each sorted by
+/// name) outside the `held_out` scene ids, appended into one set.
+fn load_shards(
+    dirs: &[PathBuf],
+    held_out: &BTreeSet<u32>,
+    channels: PatchChannels,
+) -> Result<TrainingPatches> {
     let mut paths: Vec<PathBuf> = Vec::new();
     for dir in dirs {
         let mut here: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -203,17 +207,16 @@ fn load_shards(dirs: &[PathBuf], held_out: &BTreeSet<u32>) -> Result<RegionShard
         paths.append(&mut here);
     }
     let bar = common::progress(paths.len() as u64, "shards")?;
-    let mut all: Option<RegionShard> = None;
+    let mut all = TrainingPatches::default();
     for p in &paths {
-        let s = RegionShard::read(p)?;
-        match all.as_mut() {
-            Some(a) => a.append(s)?,
-            None => all = Some(s),
-        }
+        all.append(TrainingPatches::read(p, channels)?)
+            .with_context(|| {
+                format!("cannot train on {} with the shards before it", p.display())
+            })?;
         bar.inc(1);
     }
     bar.finish_and_clear();
-    all.context("no shard")
+    Ok(all)
 }
 
 /// Target-oriented AP (%) of `net` on the held-out scenes' targets.
@@ -259,11 +262,6 @@ fn main() -> Result<()> {
     let png_path = out.with_extension("loss.png");
     let held_out: BTreeSet<u32> = args.val_scenes.iter().copied().collect();
 
-    let shard = load_shards(&args.data, &held_out)?;
-    let n = shard.len();
-    if n < args.batch {
-        bail!("only {n} training patches for a batch of {}", args.batch);
-    }
     let state: Option<State> = if args.resume {
         let text = std::fs::read_to_string(ckpt.join("state.json"))
             .with_context(|| format!("--resume: no checkpoint in {}", ckpt.display()))?;
@@ -271,6 +269,30 @@ fn main() -> Result<()> {
     } else {
         None
     };
+    // only the channels the network reads are held in memory
+    let channels = match &state {
+        Some(s) => PatchChannels {
+            rgb: s.config.use_rgb,
+            xy: s.config.use_xy,
+        },
+        None => PatchChannels {
+            rgb: !args.no_rgb,
+            xy: !args.no_xy,
+        },
+    };
+    let t = Instant::now();
+    let mut shard = load_shards(&args.data, &held_out, channels)?;
+    let n = shard.len();
+    tracing::info!(
+        patches = n,
+        ?channels,
+        patch_mib = shard.patch_bytes() as f64 / (1 << 20) as f64,
+        s = t.elapsed().as_secs_f64(),
+        "shards loaded"
+    );
+    if n < args.batch {
+        bail!("only {n} training patches for a batch of {}", args.batch);
+    }
     if let Some(s) = &state
         && s.label_ties != args.label_ties
     {
@@ -311,27 +333,39 @@ fn main() -> Result<()> {
             }
         }
     };
-    let targets = match args.augment.symmetries() {
-        Some(set) => BatchTargets::Augmented(set),
-        None => BatchTargets::Fixed(
-            shard
-                .labels
-                .iter()
-                .map(|l| {
-                    HeadTargets::encode_with(l, &config.anchors, config.max_offset, args.label_ties)
-                })
-                .collect(),
-        ),
-    };
     // every label sets its θ bin, so a patch with labels has targets
     let labelled = shard.labels.iter().filter(|l| !l.is_empty()).count();
+    let targets = match args.augment.symmetries() {
+        Some(set) => BatchTargets::Augmented(set),
+        None => {
+            // the batches read only the encoded targets: the labels (~290 a patch, 64
+            // bytes each) are freed once encoded
+            let labels = std::mem::take(&mut shard.labels);
+            BatchTargets::Fixed(
+                labels
+                    .iter()
+                    .map(|l| {
+                        HeadTargets::encode_with(
+                            l,
+                            &config.anchors,
+                            config.max_offset,
+                            args.label_ties,
+                        )
+                    })
+                    .collect(),
+            )
+        }
+    };
     eprintln!(
-        "{n} training patches ({labelled} with labels) from {}; {:.3} GMAC/patch",
+        "{n} training patches ({labelled} with labels) from {}, {:.0} MiB of patch values \
+         ({} channels held); {:.3} GMAC/patch",
         args.data
             .iter()
             .map(|d| d.display().to_string())
             .collect::<Vec<_>>()
             .join(" + "),
+        shard.patch_bytes() as f64 / (1 << 20) as f64,
+        channels.count(),
         config.macs_per_patch() as f64 / 1e9
     );
 

@@ -15,9 +15,13 @@ fn scene_frame() -> RgbdFrame {
     let k = CameraIntrinsics::d435_640x480()
         .scaled(320, 240)
         .expect("valid");
-    render(&scene, &k, &sample_camera_pose(1, &ViewParams::default()))
-        .expect("renders")
-        .frame
+    render(
+        &scene,
+        &k,
+        &sample_camera_pose(1, &ViewParams::default()).expect("valid view"),
+    )
+    .expect("renders")
+    .frame
 }
 
 #[test]
@@ -120,6 +124,26 @@ fn bad_segment_and_plane_params_are_refused_when_a_plugin_is_built() {
     })
     .expect_err("plane");
     assert!(err.to_string().contains("threshold"), "{err}");
+    // a spacing or a window out of any camera's scale (they ran out of memory before)
+    for (config, field) in [
+        (
+            AntipodalConfig {
+                contact_spacing: 1e-9,
+                ..AntipodalConfig::default()
+            },
+            "contact_spacing",
+        ),
+        (
+            AntipodalConfig {
+                normal_window: 32768,
+                ..AntipodalConfig::default()
+            },
+            "normal_window",
+        ),
+    ] {
+        let err = AntipodalDetector::new(config).expect_err(field);
+        assert!(err.to_string().contains(field), "{err}");
+    }
 }
 
 #[test]

@@ -32,7 +32,7 @@ fn on_object(t: &Target, labels: &LabelImage, id: u16) -> bool {
 fn pointing_episode(seed: u64) -> Option<(RenderOutput, u16, [Point2<f64>; NUM_LANDMARKS])> {
     let k = CameraIntrinsics::d435_640x480();
     let scene = TabletopScene::generate(seed, &SceneParams::default()).ok()?;
-    let cam = sample_camera_pose(seed, &ViewParams::default());
+    let cam = sample_camera_pose(seed, &ViewParams::default()).ok()?;
     for o in &scene.objects {
         let aim = o.top_center();
         let Some(hand) = (0..4)

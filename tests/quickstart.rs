@@ -12,7 +12,7 @@ use tog::sim::{
 
 fn run(seed: u64) -> (usize, f64, f64) {
     let scene = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
-    let camera = sample_camera_pose(seed, &ViewParams::default());
+    let camera = sample_camera_pose(seed, &ViewParams::default()).expect("valid view");
     let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("renders");
     let (id, (u, v)) = first_visible(&scene, &out.labels, 400).expect("some object is visible");
     let target = ClickGuidance::default()
@@ -21,7 +21,8 @@ fn run(seed: u64) -> (usize, f64, f64) {
     let detector = AntipodalDetector::default();
     let grasps = detector.detect(&out.frame, &target).expect("valid target");
     let gripper = detector.config().collision.gripper;
-    let checks = check_grasps(&scene, &camera, grasps.as_slice(), id, &gripper);
+    let checks =
+        check_grasps(&scene, &camera, grasps.as_slice(), id, &gripper).expect("valid scene");
     let n = grasps.len().max(1) as f64;
     let on = checks
         .iter()
@@ -45,7 +46,7 @@ fn click_to_grasps_on_rendered_scenes() {
 #[test]
 fn grasps_npy_is_a_float64_n_by_17_array() {
     let scene = TabletopScene::generate(3, &SceneParams::default()).expect("valid params");
-    let camera = sample_camera_pose(3, &ViewParams::default());
+    let camera = sample_camera_pose(3, &ViewParams::default()).expect("valid view");
     let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("renders");
     let ((u, v), _) = visible_center(&out.labels, 0).expect("visible");
     let target = ClickGuidance::default()

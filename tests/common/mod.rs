@@ -38,7 +38,7 @@ pub struct Episode {
 /// `robot_base_pose()`.
 pub fn plan_seed(seed: u64, planner: &QpPlanner) -> Episode {
     let scene = TabletopScene::generate(seed, &SceneParams::default()).expect("valid params");
-    let camera = sample_camera_pose(seed, &ViewParams::default());
+    let camera = sample_camera_pose(seed, &ViewParams::default()).expect("valid view");
     let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("renders");
     let world_to_base = robot_base_pose().inverse();
     let camera_to_base = world_to_base * camera;

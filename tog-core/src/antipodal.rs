@@ -125,6 +125,11 @@ impl Default for AntipodalConfig {
     }
 }
 
+/// The finest [`AntipodalConfig::contact_spacing`], metres.
+pub const MIN_CONTACT_SPACING: f64 = 1e-4;
+/// The widest [`AntipodalConfig::normal_window`], pixels.
+pub const MAX_NORMAL_WINDOW: u32 = 50;
+
 impl AntipodalConfig {
     fn validate(&self) -> Result<()> {
         let positive = [
@@ -143,6 +148,26 @@ impl AntipodalConfig {
                     format!("{name} must be finite and > 0, got {v}"),
                 ));
             }
+        }
+        // the contacts are spaced and the normals fitted in pixels and metres of a
+        // camera's view: finer than 0.1 mm or wider than 50 px is a unit mistake
+        if self.contact_spacing < MIN_CONTACT_SPACING {
+            return Err(Error::invalid_argument(
+                "antipodal config",
+                format!(
+                    "contact_spacing must be at least {MIN_CONTACT_SPACING} m, got {}",
+                    self.contact_spacing
+                ),
+            ));
+        }
+        if self.normal_window > MAX_NORMAL_WINDOW {
+            return Err(Error::invalid_argument(
+                "antipodal config",
+                format!(
+                    "normal_window must be at most {MAX_NORMAL_WINDOW} px, got {}",
+                    self.normal_window
+                ),
+            ));
         }
         if !(self.clearance >= 0.0
             && 2.0 * self.clearance + self.min_contact_distance < self.collision.gripper.max_width)

@@ -138,10 +138,15 @@ impl PointCloud {
     pub fn neighbours(&self, i: usize, r: u32, max_dist: f64) -> Vec<usize> {
         let (u, v) = self.pixels[i];
         let p = self.points[i];
-        let mut out = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
+        let (u0, u1) = (u.saturating_sub(r), u.saturating_add(r).min(self.width - 1));
+        let (v0, v1) = (
+            v.saturating_sub(r),
+            v.saturating_add(r).min(self.height - 1),
+        );
+        let mut out = Vec::with_capacity((u1 - u0 + 1) as usize * (v1 - v0 + 1) as usize);
         let max2 = max_dist * max_dist;
-        for vv in v.saturating_sub(r)..=(v + r).min(self.height - 1) {
-            for uu in u.saturating_sub(r)..=(u + r).min(self.width - 1) {
+        for vv in v0..=v1 {
+            for uu in u0..=u1 {
                 if let Some(j) = self.index_at(uu, vv)
                     && (self.points[j] - p).norm_squared() <= max2
                 {

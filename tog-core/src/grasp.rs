@@ -171,7 +171,11 @@ impl Grasp {
     /// The gripper pose `T_camera←gripper`. The rotation is re-orthonormalised, so use
     /// [`Grasp::rotation`] where bit-exactness matters.
     pub fn pose(&self) -> Isometry3<f64> {
-        let rot = Rotation3::from_matrix(&self.rotation);
+        // `Rotation3::from_matrix` iterates until it converges, which an infinite matrix
+        // never does; a bounded count gives the same rotation for any finite one (they
+        // converge in far fewer) and returns for any other
+        let rot =
+            Rotation3::from_matrix_eps(&self.rotation, f64::EPSILON, 10_000, Rotation3::identity());
         Isometry3::from_parts(
             Translation3::from(self.translation),
             UnitQuaternion::from_rotation_matrix(&rot),
@@ -292,10 +296,20 @@ impl GraspSet {
 
     /// Clips every width into `[min, max]` (graspnetAPI clips to `[0, 0.1]` before
     /// evaluation).
-    pub fn clip_widths(&mut self, min: f64, max: f64) {
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] unless `min ≤ max`, both finite; nothing is clipped then.
+    pub fn clip_widths(&mut self, min: f64, max: f64) -> Result<()> {
+        if !(min.is_finite() && max.is_finite() && min <= max) {
+            return Err(Error::invalid_argument(
+                "widths",
+                format!("clip widths into [{min}, {max}] m: needs finite bounds with min ≤ max"),
+            ));
+        }
         for g in &mut self.grasps {
             g.width = g.width.clamp(min, max);
         }
+        Ok(())
     }
 
     /// Keeps the grasps for which `keep` is true.
@@ -384,6 +398,36 @@ pub(crate) mod tests {
                     object_id,
                 },
             )
+    }
+
+    #[test]
+    fn bad_clip_bounds_are_errors_and_a_nan_rotation_still_gives_a_pose() {
+        let g = Grasp {
+            score: 0.5,
+            width: 0.05,
+            height: 0.02,
+            depth: 0.02,
+            rotation: Matrix3::identity(),
+            translation: Vector3::new(0.0, 0.0, 0.5),
+            object_id: 0,
+        };
+        let mut set = GraspSet::from(vec![g]);
+        for (min, max) in [(0.1, 0.0), (0.0, f64::NAN), (f64::NEG_INFINITY, 0.1)] {
+            let err = set.clip_widths(min, max).expect_err("bad bounds");
+            assert!(err.to_string().contains("min ≤ max"), "{err}");
+        }
+        assert_eq!(set[0].width, 0.05, "nothing clipped");
+        set.clip_widths(0.0, 0.04).expect("valid bounds");
+        assert_eq!(set[0].width, 0.04);
+        // a rotation that is not finite gives a pose, not a hang (an infinite one
+        // looped forever before)
+        for v in [f64::NAN, f64::INFINITY] {
+            let bad = Grasp {
+                rotation: Matrix3::from_element(v),
+                ..g
+            };
+            let _ = bad.pose();
+        }
     }
 
     proptest! {

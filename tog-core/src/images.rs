@@ -87,10 +87,24 @@ impl RgbImage {
     }
 
     /// The sub-image `[u0, u0 + width) × [v0, v0 + height)`, clipped to the image.
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when nothing of it is inside the image (a corner
+    /// right of or below the image, or a zero size).
     pub fn crop(&self, u0: u32, v0: u32, width: u32, height: u32) -> Result<Self> {
         let u1 = (u0.saturating_add(width)).min(self.width);
         let v1 = (v0.saturating_add(height)).min(self.height);
         let (w, h) = (u1.saturating_sub(u0), v1.saturating_sub(v0));
+        if w == 0 || h == 0 {
+            return Err(Error::invalid_argument(
+                "crop",
+                format!(
+                    "the {width} x {height} window at ({u0}, {v0}) holds no pixel of the \
+                     {} x {} image; start it inside the image with a nonzero size",
+                    self.width, self.height
+                ),
+            ));
+        }
         let mut data = Vec::with_capacity(3 * w as usize * h as usize);
         for v in v0..v1 {
             let row = 3 * (v as usize * self.width as usize + u0 as usize);
@@ -99,10 +113,31 @@ impl RgbImage {
         Self::new(w, h, data)
     }
 
+    /// The largest image [`RgbImage::upscaled`] makes, in pixels (a 16k × 16k image:
+    /// 768 MiB).
+    pub const MAX_UPSCALED_PIXELS: u64 = 1 << 28;
+
     /// The image enlarged `factor` times with nearest-neighbour sampling (pixel `(u, v)`
-    /// becomes the block starting at `(factor·u, factor·v)`).
-    pub fn upscaled(&self, factor: u32) -> Self {
+    /// becomes the block starting at `(factor·u, factor·v)`; a factor of 0 counts as 1).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when the result would exceed
+    /// [`RgbImage::MAX_UPSCALED_PIXELS`].
+    pub fn upscaled(&self, factor: u32) -> Result<Self> {
         let f = factor.max(1);
+        let pixels = u64::from(self.width) * u64::from(self.height) * u64::from(f) * u64::from(f);
+        if pixels > Self::MAX_UPSCALED_PIXELS {
+            return Err(Error::invalid_argument(
+                "factor",
+                format!(
+                    "{f} times the {} x {} image is {pixels} pixels, more than the {} allowed; \
+                     upscale a crop or use a smaller factor",
+                    self.width,
+                    self.height,
+                    Self::MAX_UPSCALED_PIXELS
+                ),
+            ));
+        }
         let (w, h) = (self.width * f, self.height * f);
         let mut data = Vec::with_capacity(3 * w as usize * h as usize);
         for v in 0..h {
@@ -111,11 +146,11 @@ impl RgbImage {
                 data.extend_from_slice(&self.data[i..i + 3]);
             }
         }
-        Self {
+        Ok(Self {
             width: w,
             height: h,
             data,
-        }
+        })
     }
 
     /// Sets the colour at `(u, v)`; ignored outside the image (drawing clips).
@@ -182,10 +217,17 @@ impl DepthImage {
         units: &[u16],
         metres_per_unit: f64,
     ) -> Result<Self> {
-        if !(metres_per_unit.is_finite() && metres_per_unit > 0.0) {
+        // every unit count must land on a finite f32 depth
+        if !(metres_per_unit.is_finite()
+            && metres_per_unit > 0.0
+            && f64::from(u16::MAX) * metres_per_unit <= f64::from(f32::MAX))
+        {
             return Err(Error::invalid_argument(
                 "metres_per_unit",
-                format!("must be finite and > 0, got {metres_per_unit}"),
+                format!(
+                    "must be > 0 and small enough that 65535 units are a finite depth \
+                     (≤ 5e33), got {metres_per_unit}"
+                ),
             ));
         }
         check_len("depth", width, height, 1, units.len())?;
@@ -249,16 +291,17 @@ impl DepthImage {
     /// The valid pixel nearest to `(u, v)` within a square window of `radius` pixels
     /// (ties broken by scan order), or `None`.
     pub fn nearest_valid(&self, u: u32, v: u32, radius: u32) -> Option<(u32, u32)> {
-        let mut best: Option<((u32, u32), u64)> = None;
+        let mut best: Option<((u32, u32), u128)> = None;
         let (u0, v0) = (u.saturating_sub(radius), v.saturating_sub(radius));
-        let u1 = (u + radius).min(self.width.saturating_sub(1));
-        let v1 = (v + radius).min(self.height.saturating_sub(1));
+        let u1 = u.saturating_add(radius).min(self.width.saturating_sub(1));
+        let v1 = v.saturating_add(radius).min(self.height.saturating_sub(1));
         for vv in v0..=v1 {
             for uu in u0..=u1 {
                 if self.get(uu, vv).is_some() {
-                    let du = i64::from(uu) - i64::from(u);
-                    let dv = i64::from(vv) - i64::from(v);
-                    let d2 = (du * du + dv * dv) as u64;
+                    // u128: a click far outside the image is up to 2^32 px away
+                    let du = u128::from(uu.abs_diff(u));
+                    let dv = u128::from(vv.abs_diff(v));
+                    let d2 = du * du + dv * dv;
                     if best.is_none_or(|(_, b)| d2 < b) {
                         best = Some(((uu, vv), d2));
                     }
@@ -427,18 +470,21 @@ impl LabelImage {
         (u < self.width && v < self.height)
             .then(|| self.data[v as usize * self.width as usize + u as usize])
     }
-    /// Mask of the pixels that show object `id` (label `id + 1`).
+    /// Mask of the pixels that show object `id` (label `id + 1`; `u16::MAX`, which has
+    /// no label, shows nowhere).
     pub fn mask_of(&self, id: u16) -> Mask {
-        let label = id + 1;
+        let label = id.checked_add(1);
         Mask {
             width: self.width,
             height: self.height,
-            data: self.data.iter().map(|&l| l == label).collect(),
+            data: self.data.iter().map(|&l| Some(l) == label).collect(),
         }
     }
-    /// Number of pixels showing object `id`.
+    /// Number of pixels showing object `id` (0 for `u16::MAX`, which has no label).
     pub fn count_of(&self, id: u16) -> usize {
-        let label = id + 1;
+        let Some(label) = id.checked_add(1) else {
+            return 0;
+        };
         self.data.iter().filter(|&&l| l == label).count()
     }
 }
@@ -504,10 +550,37 @@ mod tests {
         assert_eq!(c.size(), (2, 2));
         assert_eq!(c.get(0, 0), img.get(1, 1));
         assert_eq!(c.get(1, 1), img.get(2, 2));
-        let up = c.upscaled(3);
+        let up = c.upscaled(3).expect("small enough");
         assert_eq!(up.size(), (6, 6));
         assert_eq!(up.get(5, 2), c.get(1, 0));
         assert!(img.crop(9, 9, 2, 2).is_err());
+        // a corner right of the image whose rows reach its last row
+        let big = RgbImage::filled(10, 10, [1, 2, 3]).expect("valid");
+        let err = big.crop(11, 5, 2, 10).expect_err("nothing inside");
+        assert!(err.to_string().contains("(11, 5)"), "{err}");
+        assert!(big.crop(3, 3, 0, 4).is_err(), "zero width");
+        let err = big.upscaled(1 << 14).expect_err("2^34 pixels");
+        assert!(err.to_string().contains("factor"), "{err}");
+        assert_eq!(big.upscaled(0).expect("as 1"), big);
+    }
+
+    #[test]
+    fn extreme_arguments_are_errors_or_clipped_not_overflows() {
+        let mut data = vec![0.0f32; 100];
+        data[5 * 10 + 7] = 1.0;
+        let d = DepthImage::new(10, 10, data).expect("valid");
+        assert_eq!(
+            d.nearest_valid(5, 5, u32::MAX),
+            Some((7, 5)),
+            "search anywhere"
+        );
+        assert_eq!(d.nearest_valid(u32::MAX, 5, u32::MAX), Some((7, 5)));
+        let l = LabelImage::new(2, 1, vec![0, u16::MAX]).expect("valid");
+        assert!(l.mask_of(u16::MAX).is_empty(), "u16::MAX has no label");
+        assert_eq!(l.count_of(u16::MAX), 0);
+        assert_eq!(l.count_of(u16::MAX - 1), 1);
+        let err = DepthImage::from_units(1, 1, &[u16::MAX], 1e35).expect_err("inf depth");
+        assert!(err.to_string().contains("metres_per_unit"), "{err}");
     }
 
     #[test]

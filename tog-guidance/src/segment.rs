@@ -104,17 +104,31 @@ impl SegmentParams {
     }
 }
 
-/// Indices of the cloud points connected to `seed` (included), in visiting order.
-/// Points flagged in `blocked` (e.g. the support plane's inliers) are never entered.
+/// Indices of the cloud points connected to `seed` (included), in visiting order; empty
+/// when `seed` is not a point of the cloud. Points flagged in `blocked` (e.g. the support
+/// plane's inliers; one flag per cloud point) are never entered. `Err` when `blocked`
+/// does not hold exactly one flag per point.
 pub fn grow_surface(
     cloud: &PointCloud,
     seed: usize,
     params: &SegmentParams,
     blocked: Option<&[bool]>,
-) -> Vec<usize> {
+) -> Result<Vec<usize>> {
     let n = cloud.len();
+    if let Some(b) = blocked
+        && b.len() != n
+    {
+        return Err(Error::invalid_argument(
+            "blocked",
+            format!(
+                "blocked has {} flags for a cloud of {n} points; pass one flag per point of \
+                 this cloud, or None",
+                b.len()
+            ),
+        ));
+    }
     if seed >= n {
-        return Vec::new();
+        return Ok(Vec::new());
     }
     let pts = cloud.points();
     let mut normals: Vec<Option<Option<Unit<Vector3<f64>>>>> = vec![None; n];
@@ -172,18 +186,29 @@ pub fn grow_surface(
             queue.push_back(j);
         }
     }
-    order
+    Ok(order)
 }
 
-/// A frame-sized mask of cloud points.
-pub fn mask_of(cloud: &PointCloud, indices: &[usize]) -> Mask {
+/// A frame-sized mask of cloud points (`indices` into `cloud`, e.g. from
+/// [`grow_surface`]); `Err` for an index past the cloud's points.
+pub fn mask_of(cloud: &PointCloud, indices: &[usize]) -> Result<Mask> {
     let (w, h) = cloud.image_size();
+    let pixels = cloud.pixels();
     let mut m = Mask::empty(w, h);
     for &i in indices {
-        let (u, v) = cloud.pixels()[i];
+        let Some(&(u, v)) = pixels.get(i) else {
+            return Err(Error::invalid_argument(
+                "indices",
+                format!(
+                    "index {i} is past the cloud's {} points; pass indices of this cloud (e.g. \
+                     from grow_surface on it)",
+                    pixels.len()
+                ),
+            ));
+        };
         m.set(u, v, true);
     }
-    m
+    Ok(m)
 }
 
 #[cfg(test)]
@@ -273,7 +298,31 @@ mod tests {
         let seed = cloud
             .index_at(10, 24)
             .expect("the board has depth everywhere");
-        grow_surface(cloud, seed, params, None).len()
+        grow_surface(cloud, seed, params, None)
+            .expect("no blocked flags to mismatch")
+            .len()
+    }
+
+    #[test]
+    fn mismatched_blocked_flags_and_foreign_indices_are_errors() {
+        let cloud = board(|_, _| [200, 35, 35]);
+        let seed = cloud
+            .index_at(10, 24)
+            .expect("the board has depth everywhere");
+        let params = SegmentParams::default();
+        let short = vec![false; cloud.len() - 1];
+        let err = grow_surface(&cloud, seed, &params, Some(&short)).expect_err("short flags");
+        assert!(err.to_string().contains("blocked"), "{err}");
+        let fits = vec![false; cloud.len()];
+        let segment = grow_surface(&cloud, seed, &params, Some(&fits)).expect("one flag per point");
+        assert_eq!(
+            mask_of(&cloud, &segment)
+                .expect("indices of the cloud")
+                .count(),
+            segment.len()
+        );
+        let err = mask_of(&cloud, &[0, cloud.len()]).expect_err("index past the cloud");
+        assert!(err.to_string().contains("indices"), "{err}");
     }
 
     #[test]

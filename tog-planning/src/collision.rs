@@ -751,7 +751,8 @@ impl<'a> RobotCollider<'a> {
 
     /// For every collision element, its closest obstacle within `opts.max_distance`
     /// (self-collision pairs, boxes, cloud and target voxels as `opts` says), at the link
-    /// poses `fk`. Elements with nothing that close are left out.
+    /// poses `fk`. Elements with nothing that close are left out. `Err` when `fk` is not
+    /// this robot's ([`RobotModel::check_link_poses`]).
     pub fn hits(
         &self,
         checker: &dyn CollisionChecker,
@@ -759,6 +760,7 @@ impl<'a> RobotCollider<'a> {
         obstacles: &Obstacles,
         opts: &CheckOptions,
     ) -> Result<Vec<Hit>> {
+        self.robot.check_link_poses(fk)?;
         let ball_cloud = obstacles.cloud.ball();
         let ball_target = obstacles.target.ball();
         let boxes: Vec<Geometry> = obstacles
@@ -978,13 +980,13 @@ fn point_jacobian(
     fk: &LinkPoses,
     link: usize,
     p: &Point3<f64>,
-) -> nalgebra::Matrix3xX<f64> {
-    let j = robot.jacobian_from(fk, link);
+) -> Result<nalgebra::Matrix3xX<f64>> {
+    let j = robot.jacobian_from(fk, link)?;
     let r = p.coords - fk.poses[link].translation.vector;
     let lin = j.fixed_rows::<3>(0).into_owned();
     let ang = j.fixed_rows::<3>(3).into_owned();
     // v_p = v_o + ω × r = v_o − r × ω
-    lin - r.cross_matrix() * ang
+    Ok(lin - r.cross_matrix() * ang)
 }
 
 impl crate::ik::StepConstraints for CollisionDampers<'_> {
@@ -1001,9 +1003,9 @@ impl crate::ik::StepConstraints for CollisionDampers<'_> {
         let mut rows = Vec::with_capacity(hits.len());
         for h in hits {
             let p = &h.proximity;
-            let mut coef = point_jacobian(robot, fk, h.link, &p.point_a).transpose() * p.normal;
+            let mut coef = point_jacobian(robot, fk, h.link, &p.point_a)?.transpose() * p.normal;
             if let Some(other) = h.other_link {
-                coef -= point_jacobian(robot, fk, other, &p.point_b).transpose() * p.normal;
+                coef -= point_jacobian(robot, fk, other, &p.point_b)?.transpose() * p.normal;
             }
             rows.push(crate::ik::LinearConstraint {
                 coefficients: coef.iter().copied().collect(),
@@ -1018,4 +1020,36 @@ impl crate::ik::StepConstraints for CollisionDampers<'_> {
 fn voxel_key(p: &Point3<f64>, cell: f64) -> [i64; 3] {
     let (x, y, z) = cell_of(p, cell);
     [x, y, z]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poses_of_another_robot_are_an_error() {
+        let robot = RobotModel::ur5e_2f85();
+        let collider = RobotCollider::new(&robot, "tool0").expect("primitives only");
+        let fk = robot
+            .forward_kinematics(&crate::robot::UR5E_READY)
+            .expect("valid q");
+        let short = LinkPoses {
+            poses: fk.poses[..fk.poses.len() - 1].to_vec(),
+            joint_frames: fk.joint_frames.clone(),
+        };
+        let obstacles = Obstacles {
+            boxes: Vec::new(),
+            cloud: VoxelCloud::default(),
+            target: VoxelCloud::default(),
+        };
+        let err = collider
+            .hits(&ParryChecker, &short, &obstacles, &CheckOptions::default())
+            .expect_err("a pose missing");
+        assert!(err.to_string().contains("fk"), "{err}");
+        assert!(
+            collider
+                .hits(&ParryChecker, &fk, &obstacles, &CheckOptions::default())
+                .is_ok()
+        );
+    }
 }

@@ -381,7 +381,7 @@ impl<'a> QpIk<'a> {
             {
                 return Ok(finish(IkOutcome::Converged, q, &pose, it, qp_solves, path));
             }
-            let jac_full = self.robot.jacobian_from(&fk, self.link);
+            let jac_full = self.robot.jacobian_from(&fk, self.link)?;
             let jac = DMatrix::from_fn(6, n, |r, k| jac_full[(r, self.active[k])]);
             let ew = e * c.gain;
             let lambda = c.damping + c.error_damping * e.component_mul(&w).norm_squared();

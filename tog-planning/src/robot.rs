@@ -556,11 +556,45 @@ impl RobotModel {
     pub fn jacobian(&self, q: &[f64], link: &str) -> Result<Matrix6xX<f64>> {
         let l = self.require_link(link)?;
         let fk = self.forward_kinematics(q)?;
-        Ok(self.jacobian_from(&fk, l))
+        self.jacobian_from(&fk, l)
     }
 
-    /// [`RobotModel::jacobian`] from poses already computed, by link index.
-    pub fn jacobian_from(&self, fk: &LinkPoses, link: usize) -> Matrix6xX<f64> {
+    /// Checks that `fk` holds this robot's poses, as [`RobotModel::forward_kinematics`]
+    /// returns them: one pose per link and one frame per joint.
+    pub fn check_link_poses(&self, fk: &LinkPoses) -> Result<()> {
+        if fk.poses.len() != self.links.len() || fk.joint_frames.len() != self.joints.len() {
+            return Err(Error::invalid_argument(
+                "fk",
+                format!(
+                    "robot `{}` has {} links and {} joints, but the link poses hold {} poses \
+                     and {} joint frames; compute them with this robot's forward_kinematics",
+                    self.name,
+                    self.links.len(),
+                    self.joints.len(),
+                    fk.poses.len(),
+                    fk.joint_frames.len()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// [`RobotModel::jacobian`] from poses already computed, by link index; `Err` for a
+    /// link index past the robot's links or poses of another robot
+    /// ([`RobotModel::check_link_poses`]).
+    pub fn jacobian_from(&self, fk: &LinkPoses, link: usize) -> Result<Matrix6xX<f64>> {
+        self.check_link_poses(fk)?;
+        if link >= self.links.len() {
+            return Err(Error::invalid_argument(
+                "link",
+                format!(
+                    "robot `{}` has links 0..{}, not {link}; look the index up with \
+                     RobotModel::require_link",
+                    self.name,
+                    self.links.len()
+                ),
+            ));
+        }
         let mut jac = Matrix6xX::zeros(self.dof());
         let p = fk.poses[link].translation.vector;
         let mut cur = link;
@@ -588,7 +622,7 @@ impl RobotModel {
             }
             cur = joint.parent;
         }
-        jac
+        Ok(jac)
     }
 }
 
@@ -638,4 +672,31 @@ fn geometry_of(g: &urdf_rs::Geometry) -> std::result::Result<Geometry, String> {
         },
     };
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_link_index_or_foreign_poses_are_errors() {
+        let robot = RobotModel::ur5e_2f85();
+        let fk = robot.forward_kinematics(&UR5E_READY).expect("valid q");
+        let tcp = robot
+            .require_link("tcp")
+            .expect("the shipped robot has a tcp");
+        assert!(robot.jacobian_from(&fk, tcp).is_ok());
+        let err = robot
+            .jacobian_from(&fk, robot.links().len())
+            .expect_err("link past the end");
+        assert!(err.to_string().contains("link"), "{err}");
+        let short = LinkPoses {
+            poses: fk.poses[1..].to_vec(),
+            joint_frames: fk.joint_frames.clone(),
+        };
+        let err = robot
+            .jacobian_from(&short, tcp)
+            .expect_err("a pose missing");
+        assert!(err.to_string().contains("fk"), "{err}");
+    }
 }

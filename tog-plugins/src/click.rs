@@ -124,7 +124,7 @@ impl Guidance for ClickGuidance {
             segment: &c.segment,
             support_plane: support_plane(&cloud, c.exclude_support_plane.then_some(&c.plane)),
         }
-        .locate(&cloud, seed, &click);
+        .locate(&cloud, seed, &click)?;
         let offset = ((f64::from(pu) - u).powi(2) + (f64::from(pv) - v).powi(2)).sqrt();
         let confidence = 1.0 - 0.5 * (offset / f64::from(c.search_radius_px.max(1))).min(1.0);
         tracing::debug!(

@@ -435,7 +435,7 @@ impl PointingGuidance {
             segment: &c.segment,
             support_plane: plane,
         }
-        .locate(&cloud, hit.index, &hit.point);
+        .locate(&cloud, hit.index, &hit.point)?;
         let confidence = (1.0 - hit.angle / c.max_angle_deg.to_radians()).clamp(0.0, 1.0);
         tracing::debug!(
             angle_deg = hit.angle.to_degrees(),

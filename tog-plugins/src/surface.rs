@@ -17,7 +17,7 @@
 use std::collections::VecDeque;
 
 use nalgebra::Point3;
-use tog_core::{Mask, Plane, PlaneParams, PointCloud, fit_dominant_plane};
+use tog_core::{Mask, Plane, PlaneParams, PointCloud, Result, fit_dominant_plane};
 use tog_guidance::sample_region_centres;
 use tog_guidance::segment::{SegmentParams, grow_surface, mask_of};
 
@@ -131,14 +131,19 @@ pub(crate) struct SurfaceHit {
 impl SurfaceTarget<'_> {
     /// The segment grown from cloud point `seed`, seeds around `anchor` (the 3D point the
     /// cue designates; usually the seed point itself).
-    pub fn locate(&self, cloud: &PointCloud, seed: usize, anchor: &Point3<f64>) -> SurfaceHit {
+    pub fn locate(
+        &self,
+        cloud: &PointCloud,
+        seed: usize,
+        anchor: &Point3<f64>,
+    ) -> Result<SurfaceHit> {
         let Some((plane, threshold)) = self.support_plane else {
-            let segment = grow_surface(cloud, seed, self.segment, None);
+            let segment = grow_surface(cloud, seed, self.segment, None)?;
             return self.hit(cloud, segment, anchor);
         };
         let mut blocked = plane_points(cloud, &plane, threshold);
         if !blocked[seed] {
-            let segment = grow_surface(cloud, seed, self.segment, Some(&blocked));
+            let segment = grow_surface(cloud, seed, self.segment, Some(&blocked))?;
             return self.hit(cloud, segment, anchor);
         }
         let on_plane = blocked.iter().filter(|&&b| b).count();
@@ -152,11 +157,12 @@ impl SurfaceTarget<'_> {
             for i in level {
                 blocked[i] = false;
             }
-            let segment = grow_surface(cloud, seed, self.segment, Some(&blocked));
+            let segment = grow_surface(cloud, seed, self.segment, Some(&blocked))?;
             return self.hit(cloud, segment, anchor);
         }
         let foot = nearest_off_plane(cloud, seed, &blocked)
             .map(|start| grow_surface(cloud, start, self.segment, Some(&blocked)))
+            .transpose()?
             .filter(|s| s.len() >= MIN_FOOT_SEGMENT);
         let segment = match foot {
             Some(s) => {
@@ -171,24 +177,29 @@ impl SurfaceTarget<'_> {
                     point = ?cloud.points()[seed],
                     "the point is on the table: the segment is the table's"
                 );
-                grow_surface(cloud, seed, self.segment, None)
+                grow_surface(cloud, seed, self.segment, None)?
             }
         };
         self.hit(cloud, segment, anchor)
     }
 
-    fn hit(&self, cloud: &PointCloud, segment: Vec<usize>, anchor: &Point3<f64>) -> SurfaceHit {
+    fn hit(
+        &self,
+        cloud: &PointCloud,
+        segment: Vec<usize>,
+        anchor: &Point3<f64>,
+    ) -> Result<SurfaceHit> {
         let near: Vec<_> = segment
             .iter()
             .map(|&i| cloud.points()[i])
             .filter(|p| (p - anchor).norm() <= self.seed_radius)
             .collect();
         let seeds = sample_region_centres(&near, self.num_seeds, Some(anchor));
-        SurfaceHit {
-            mask: mask_of(cloud, &segment),
+        Ok(SurfaceHit {
+            mask: mask_of(cloud, &segment)?,
             seeds,
             segment,
-        }
+        })
     }
 }
 
@@ -275,7 +286,9 @@ mod tests {
             plane.signed_distance(&cloud.points()[seed]) < threshold,
             "the floor must be within the plane's inlier distance for the test to bite"
         );
-        let hit = t.locate(&cloud, seed, &cloud.points()[seed]);
+        let hit = t
+            .locate(&cloud, seed, &cloud.points()[seed])
+            .expect("locates");
         let on = hit
             .segment
             .iter()
@@ -318,7 +331,9 @@ mod tests {
                 .count();
             n as f64 / segment.len().max(1) as f64
         };
-        let hit = t.locate(&cloud, foot, &cloud.points()[foot]);
+        let hit = t
+            .locate(&cloud, foot, &cloud.points()[foot])
+            .expect("locates");
         assert!(hit.segment.len() > 100, "{} points", hit.segment.len());
         assert!(
             share_of(&hit.segment, 1) > 0.95,
@@ -328,7 +343,9 @@ mod tests {
         // a point on the open table, far from both objects: the table
         let table = cloud.index_at(20, 220).expect("depth");
         assert_eq!(scene.labels.get(20, 220), Some(0));
-        let hit = t.locate(&cloud, table, &cloud.points()[table]);
+        let hit = t
+            .locate(&cloud, table, &cloud.points()[table])
+            .expect("locates");
         assert!(hit.segment.len() > 1000, "{} points", hit.segment.len());
         assert!(share_of(&hit.segment, 0) > 0.95);
     }

@@ -108,6 +108,7 @@ pub fn annotate_shape(
     params: &AnnotationParams,
 ) -> Result<GraspLabels> {
     params.validate()?;
+    shape.validate()?;
     let annotator = Annotator::new(shape, params)?;
     let samples = surface_samples(shape, params.point_spacing, seed, 8.0);
     let points: Vec<Point3<f64>> = samples.iter().map(|(_, p, _)| *p).collect();
@@ -141,14 +142,37 @@ pub fn annotate_shape(
     })
 }
 
+/// The finest spacing [`surface_points`] takes, metres: finer ones would draw billions of
+/// samples.
+pub const MIN_SURFACE_SPACING: f64 = 1e-4;
+
 /// Points on the outer surface of `shape` about `spacing` apart: an area-weighted sample
 /// of its triangles (kept only where the union's surface is, not inside another piece),
-/// thinned to the sample nearest each `spacing`-voxel's centre, in voxel order.
-pub fn surface_points(shape: &ObjectShape, spacing: f64, seed: u64) -> Vec<Point3<f64>> {
-    surface_samples(shape, spacing, seed, 8.0)
+/// thinned to the sample nearest each `spacing`-voxel's centre, in voxel order. `Err`
+/// when `spacing` is not finite or below [`MIN_SURFACE_SPACING`], or the shape fails
+/// [`ObjectShape::validate`].
+pub fn surface_points(shape: &ObjectShape, spacing: f64, seed: u64) -> Result<Vec<Point3<f64>>> {
+    check_spacing("spacing", spacing)?;
+    shape.validate()?;
+    Ok(surface_samples(shape, spacing, seed, 8.0)
         .into_iter()
         .map(|(_, p, _)| p)
-        .collect()
+        .collect())
+}
+
+/// `Err` naming `name` unless `spacing` is finite and at least [`MIN_SURFACE_SPACING`].
+pub(crate) fn check_spacing(name: &'static str, spacing: f64) -> Result<()> {
+    if spacing.is_finite() && spacing >= MIN_SURFACE_SPACING {
+        Ok(())
+    } else {
+        Err(Error::invalid_argument(
+            name,
+            format!(
+                "{name} must be finite and >= {MIN_SURFACE_SPACING} m (surface points are \
+                 sampled every {name}), got {spacing}"
+            ),
+        ))
+    }
 }
 
 /// `(voxel, point, outward normal)` per occupied `spacing`-voxel of the outer surface, from
@@ -476,7 +500,7 @@ mod tests {
         let shape = ObjectShape::primitive(Primitive::Box {
             half_extents: [0.02, 0.03, 0.04],
         });
-        let pts = surface_points(&shape, 0.005, 1);
+        let pts = surface_points(&shape, 0.005, 1).expect("valid spacing");
         // area 2·(4·6 + 4·8 + 6·8) cm² = 208 cm², 0.25 cm² per point → ~830 points
         assert!((600..1100).contains(&pts.len()), "{} points", pts.len());
         for p in &pts {
@@ -484,6 +508,22 @@ mod tests {
             let on_face = d.iter().any(|v| v.abs() < 1e-9) && d.iter().all(|v| *v < 1e-9);
             assert!(on_face, "{p} is not on the box");
         }
-        assert_eq!(pts, surface_points(&shape, 0.005, 1), "deterministic");
+        assert_eq!(
+            pts,
+            surface_points(&shape, 0.005, 1).expect("valid spacing"),
+            "deterministic"
+        );
+    }
+
+    #[test]
+    fn a_spacing_too_fine_to_sample_is_an_error() {
+        let shape = ObjectShape::primitive(Primitive::Sphere { radius: 0.02 });
+        for spacing in [0.0, -0.005, 1e-9, f64::NAN, f64::INFINITY] {
+            let err = surface_points(&shape, spacing, 1).expect_err("bad spacing");
+            assert!(err.to_string().contains("spacing"), "{spacing}: {err}");
+        }
+        let hollow = ObjectShape { pieces: Vec::new() };
+        let err = annotate_shape(&hollow, 0, &AnnotationParams::default()).expect_err("no pieces");
+        assert!(err.to_string().contains("pieces"), "{err}");
     }
 }

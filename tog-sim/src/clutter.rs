@@ -211,6 +211,7 @@ pub fn settle(
     scene: &TabletopScene,
     params: &SettleParams,
 ) -> Result<(TabletopScene, SettleReport)> {
+    scene.validate()?;
     let objects: Vec<serde_json::Value> = scene
         .objects
         .iter()
@@ -312,24 +313,44 @@ impl Default for ClutterParams {
     }
 }
 
+impl ClutterParams {
+    /// Checks the counts (`1 <= min_objects <= max_objects <=` [`MODELS_PER_SPLIT`]) and
+    /// the drop area (`spread` finite and in `(0, 0.5]` m, so that drops lie on the
+    /// table).
+    pub fn validate(&self) -> Result<()> {
+        if self.min_objects == 0
+            || self.min_objects > self.max_objects
+            || self.max_objects > MODELS_PER_SPLIT
+        {
+            return Err(Error::invalid_argument(
+                "clutter params",
+                format!(
+                    "need 1 <= min_objects <= max_objects <= {}, got min_objects {} and max_objects {}",
+                    MODELS_PER_SPLIT, self.min_objects, self.max_objects
+                ),
+            ));
+        }
+        let half = TABLE_HALF_EXTENTS[0].min(TABLE_HALF_EXTENTS[1]);
+        if !(self.spread.is_finite() && self.spread > 0.0 && self.spread <= half) {
+            return Err(Error::invalid_argument(
+                "clutter params",
+                format!(
+                    "spread must be in (0, {half}] m (drops lie in [-spread, spread]² on the table), got {}",
+                    self.spread
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// Drops 4–8 objects (`params`) onto the table and settles them in DART; the same seed
 /// gives the same scene.
 pub fn generate_settled(
     seed: u64,
     params: &ClutterParams,
 ) -> Result<(TabletopScene, SettleReport)> {
-    if params.min_objects == 0
-        || params.min_objects > params.max_objects
-        || params.max_objects > MODELS_PER_SPLIT
-    {
-        return Err(Error::invalid_argument(
-            "clutter params",
-            format!(
-                "need 1 <= min_objects <= max_objects <= {}, got {}..={}",
-                MODELS_PER_SPLIT, params.min_objects, params.max_objects
-            ),
-        ));
-    }
+    params.validate()?;
     for attempt in 0..5u64 {
         let dropped = drop_scene(seed, attempt, params);
         let (scene, report) = settle(&dropped, &params.settle)?;
@@ -402,4 +423,43 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         objects.push(object);
     }
     TabletopScene { seed, objects }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_spread_is_an_error_before_any_physics() {
+        assert!(ClutterParams::default().validate().is_ok());
+        for spread in [0.0, -0.1, f64::NAN, f64::INFINITY, 0.6] {
+            let p = ClutterParams {
+                spread,
+                ..ClutterParams::default()
+            };
+            let Err(err) = generate_settled(0, &p) else {
+                panic!("spread {spread} was accepted");
+            };
+            assert!(err.to_string().contains("spread"), "{spread}: {err}");
+        }
+    }
+
+    #[test]
+    fn settling_a_shape_without_pieces_is_an_error_before_any_physics() {
+        let mut object = SceneObject::primitive(
+            0,
+            Primitive::Sphere { radius: 0.02 },
+            Isometry3::translation(0.0, 0.0, 0.02),
+            ("red", [200, 35, 35]),
+        );
+        object.shape.pieces.clear();
+        let scene = TabletopScene {
+            seed: 0,
+            objects: vec![object],
+        };
+        let Err(err) = settle(&scene, &SettleParams::default()) else {
+            panic!("a shape without pieces was settled");
+        };
+        assert!(err.to_string().contains("pieces"), "{err}");
+    }
 }

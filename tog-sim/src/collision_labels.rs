@@ -23,7 +23,7 @@ use tog_core::io::graspnet::{
 use tog_core::voxel::SpatialHash;
 use tog_core::{Error, Result};
 
-use crate::annotate::{angle_of, surface_points};
+use crate::annotate::{MIN_SURFACE_SPACING, angle_of, check_spacing, surface_points};
 use crate::scene::TabletopScene;
 
 /// graspnetAPI's evaluation gripper.
@@ -61,6 +61,36 @@ impl Default for EvalGripper {
 pub const LABEL_MARGIN: f64 = 0.002;
 
 impl EvalGripper {
+    /// Checks the sizes: `height` finite and > 0, `depth_base` and `finger_width` finite
+    /// and >= 0, `voxel_size` finite and >= [`MIN_SURFACE_SPACING`], all metres.
+    pub fn validate(&self) -> Result<()> {
+        let checks = [
+            ("height", self.height, false),
+            ("depth_base", self.depth_base, true),
+            ("finger_width", self.finger_width, true),
+        ];
+        for (name, v, zero_ok) in checks {
+            if !(v.is_finite() && (v > 0.0 || (zero_ok && v == 0.0))) {
+                let bound = if zero_ok { ">= 0" } else { "> 0" };
+                return Err(Error::invalid_argument(
+                    "eval gripper",
+                    format!("{name} must be finite and {bound} m, got {v}"),
+                ));
+            }
+        }
+        let v = self.voxel_size;
+        if !(v.is_finite() && v >= MIN_SURFACE_SPACING) {
+            return Err(Error::invalid_argument(
+                "eval gripper",
+                format!(
+                    "voxel_size must be finite and >= {MIN_SURFACE_SPACING} m (the obstacle \
+                     clouds are sampled every voxel_size; graspnetAPI uses 0.008), got {v}"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     /// The same gripper grown by `m`: fingers and palm `m` thicker outwards, `2m` higher.
     pub fn inflated(&self, m: f64) -> Self {
         Self {
@@ -135,20 +165,22 @@ impl EvalGripper {
 }
 
 /// The obstacle cloud of a scene in the table frame: each object's surface every
-/// `voxel_size`, with the index of the object each point belongs to.
-pub fn scene_cloud(scene: &TabletopScene, voxel_size: f64) -> Vec<(Point3<f64>, usize)> {
-    scene
-        .objects
-        .iter()
-        .enumerate()
-        .flat_map(|(i, o)| {
-            let seed = u64::from(o.model.unwrap_or(o.id));
-            surface_points(&o.shape, voxel_size, seed)
+/// `voxel_size`, with the index of the object each point belongs to. `Err` when
+/// `voxel_size` is not finite or below [`MIN_SURFACE_SPACING`], or a shape is bad
+/// ([`TabletopScene::validate`]).
+pub fn scene_cloud(scene: &TabletopScene, voxel_size: f64) -> Result<Vec<(Point3<f64>, usize)>> {
+    check_spacing("voxel_size", voxel_size)?;
+    scene.validate()?;
+    let mut cloud = Vec::new();
+    for (i, o) in scene.objects.iter().enumerate() {
+        let seed = u64::from(o.model.unwrap_or(o.id));
+        cloud.extend(
+            surface_points(&o.shape, voxel_size, seed)?
                 .into_iter()
-                .map(move |p| (o.pose * p, i))
-                .collect::<Vec<_>>()
-        })
-        .collect()
+                .map(|p| (o.pose * p, i)),
+        );
+    }
+    Ok(cloud)
 }
 
 /// Collision labels of every object of `scene` (object order), given each object's grasp
@@ -160,6 +192,7 @@ pub fn collision_labels(
     labels: &[&GraspLabels],
     gripper: &EvalGripper,
 ) -> Result<Vec<Vec<bool>>> {
+    gripper.validate()?;
     if labels.len() != scene.objects.len() {
         return Err(Error::invalid_argument(
             "labels",
@@ -170,7 +203,7 @@ pub fn collision_labels(
             ),
         ));
     }
-    let cloud = scene_cloud(scene, gripper.voxel_size);
+    let cloud = scene_cloud(scene, gripper.voxel_size)?;
     let grown = gripper.inflated(LABEL_MARGIN);
     let views = generate_views(NUM_VIEWS);
     scene
@@ -297,6 +330,44 @@ mod tests {
         );
         let c = g.contact([([0.03, 0.03, 0.0], false)], w, 0.02);
         assert!(!c.collides, "beyond the fingertips");
+    }
+
+    #[test]
+    fn a_bad_gripper_is_named_before_any_sampling() {
+        assert!(EvalGripper::default().validate().is_ok());
+        let scene = TabletopScene {
+            seed: 0,
+            objects: Vec::new(),
+        };
+        let cases = [
+            (
+                EvalGripper {
+                    voxel_size: 0.0,
+                    ..EvalGripper::default()
+                },
+                "voxel_size",
+            ),
+            (
+                EvalGripper {
+                    voxel_size: f64::NAN,
+                    ..EvalGripper::default()
+                },
+                "voxel_size",
+            ),
+            (
+                EvalGripper {
+                    height: -0.02,
+                    ..EvalGripper::default()
+                },
+                "height",
+            ),
+        ];
+        for (gripper, field) in cases {
+            let err = collision_labels(&scene, &[], &gripper).expect_err("bad gripper");
+            assert!(err.to_string().contains(field), "{field}: {err}");
+        }
+        let err = scene_cloud(&scene, 1e-9).expect_err("too fine");
+        assert!(err.to_string().contains("voxel_size"), "{err}");
     }
 
     #[test]

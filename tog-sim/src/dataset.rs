@@ -121,7 +121,9 @@ pub struct DatasetWriter {
 }
 
 impl DatasetWriter {
-    /// A writer into `root` (created if missing).
+    /// A writer into `root` (created if missing); `Err` for bad parameters (views, camera
+    /// name, intrinsics, [`ClutterParams::validate`], [`EvalGripper::validate`]) before
+    /// anything is created.
     pub fn new(root: impl AsRef<Path>, seed: u64, params: DatasetParams) -> Result<Self> {
         if params.views == 0 || params.views > 256 {
             return Err(Error::invalid_argument(
@@ -136,6 +138,8 @@ impl DatasetWriter {
             ));
         }
         params.intrinsics.validate()?;
+        params.clutter.validate()?;
+        params.gripper.validate()?;
         let root = root.as_ref().to_path_buf();
         std::fs::create_dir_all(root.join("scenes")).map_err(|e| Error::io(&root, e))?;
         Ok(Self {
@@ -452,4 +456,29 @@ pub fn dir_size(dir: &Path) -> u64 {
             Err(_) => 0,
         })
         .sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_bad_spread_is_refused_before_anything_is_written() {
+        let root = tempfile::tempdir().expect("tempdir");
+        let dir = root.path().join("dataset");
+        for spread in [0.0, -0.05, f64::NAN] {
+            let params = DatasetParams {
+                clutter: ClutterParams {
+                    spread,
+                    ..ClutterParams::default()
+                },
+                ..DatasetParams::default()
+            };
+            let Err(err) = DatasetWriter::new(&dir, 0, params) else {
+                panic!("spread {spread} was accepted");
+            };
+            assert!(err.to_string().contains("spread"), "{spread}: {err}");
+        }
+        assert!(!dir.exists());
+    }
 }

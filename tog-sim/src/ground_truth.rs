@@ -6,7 +6,7 @@ use nalgebra::{Isometry3, Point3, Translation3};
 use parry3d_f64::query::{contact, distance, intersection_test};
 use parry3d_f64::shape::{Cuboid, SharedShape};
 use tog_core::geometry::{to_parry_point, to_parry_pose, to_parry_vector};
-use tog_core::{Grasp, GripperModel};
+use tog_core::{Grasp, GripperModel, Result};
 
 use crate::scene::TabletopScene;
 
@@ -41,23 +41,24 @@ pub fn distance_to_object(scene: &TabletopScene, id: u16, p_table: &Point3<f64>)
 /// Checks a grasp given in the camera frame; `camera_pose` is `T_table←camera`. The
 /// gripper is its fingers, palm and approach corridor ([`GripperModel::boxes`]) at the
 /// grasp's width and depth. For many grasps on one scene use [`check_grasps`], which
-/// builds the scene's shapes once.
+/// builds the scene's shapes once. `Err` when the scene fails
+/// [`TabletopScene::validate`].
 pub fn check_grasp(
     scene: &TabletopScene,
     camera_pose: &Isometry3<f64>,
     grasp: &Grasp,
     target_id: u16,
     gripper: &GripperModel,
-) -> GraspCheck {
-    check_grasps(
+) -> Result<GraspCheck> {
+    Ok(check_grasps(
         scene,
         camera_pose,
         std::slice::from_ref(grasp),
         target_id,
         gripper,
-    )
+    )?
     .pop()
-    .expect("one check per grasp")
+    .expect("check_grasps returns one check per grasp"))
 }
 
 /// [`check_grasp`] for every grasp of a slice, in order.
@@ -67,7 +68,8 @@ pub fn check_grasps(
     grasps: &[Grasp],
     target_id: u16,
     gripper: &GripperModel,
-) -> Vec<GraspCheck> {
+) -> Result<Vec<GraspCheck>> {
+    scene.validate()?;
     let (table, table_pose) = scene.table();
     let mut bodies: Vec<(String, SharedShape, Isometry3<f64>)> = scene
         .objects
@@ -87,7 +89,7 @@ pub fn check_grasps(
         .iter()
         .position(|o| o.id == target_id)
         .map(|i| (&bodies[i].1, to_parry_pose(&bodies[i].2)));
-    grasps
+    Ok(grasps
         .iter()
         .map(|grasp| {
             let g = grasp.transformed(camera_pose);
@@ -127,13 +129,14 @@ pub fn check_grasps(
                 max_penetration,
             }
         })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::scene::{Primitive, SceneObject};
+    use crate::shape::PieceGeometry;
     use nalgebra::Vector3;
 
     fn one_box() -> TabletopScene {
@@ -164,11 +167,11 @@ mod tests {
             Grasp::from_axes(&t, &a, &c, width, depth, 1.0).expect("valid")
         };
         let g = GripperModel::robotiq_2f85();
-        let ok = check_grasp(&scene, &cam, &grasp_at(0.06, 0.03), 0, &g);
+        let ok = check_grasp(&scene, &cam, &grasp_at(0.06, 0.03), 0, &g).expect("valid scene");
         assert!(ok.collision_free(), "{ok:?}");
         assert_eq!(ok.max_penetration, 0.0);
         assert!(ok.distance_to_target < 1e-9);
-        let narrow = check_grasp(&scene, &cam, &grasp_at(0.03, 0.03), 0, &g);
+        let narrow = check_grasp(&scene, &cam, &grasp_at(0.03, 0.03), 0, &g).expect("valid scene");
         assert_eq!(
             narrow.collides_with,
             vec![
@@ -178,11 +181,24 @@ mod tests {
         );
         // jaws at ±15 mm on a box of ±20 mm: the fingers sink 5 mm into it
         assert!((narrow.max_penetration - 0.005).abs() < 1e-6, "{narrow:?}");
-        let deep = check_grasp(&scene, &cam, &grasp_at(0.06, 0.07), 0, &g);
+        let deep = check_grasp(&scene, &cam, &grasp_at(0.06, 0.07), 0, &g).expect("valid scene");
         assert!(
             deep.collides_with.iter().any(|c| c.starts_with("table: ")),
             "{deep:?}"
         );
+    }
+
+    #[test]
+    fn a_scene_with_a_bad_shape_is_an_error() {
+        let mut scene = one_box();
+        scene.objects[0].shape.pieces[0].geometry = PieceGeometry::Primitive(Primitive::Box {
+            half_extents: [0.02, f64::NAN, 0.03],
+        });
+        let cam = tog_core::geometry::look_at(&Point3::new(0.0, 0.0, 0.5), &Point3::origin());
+        let grasp = Grasp::from_pose(&Isometry3::translation(0.0, 0.0, 0.5), 0.05, 0.02, 1.0);
+        let err = check_grasps(&scene, &cam, &[grasp], 0, &GripperModel::robotiq_2f85())
+            .expect_err("NaN half extent");
+        assert!(err.to_string().contains("half_extents"), "{err}");
     }
 }
 

@@ -636,7 +636,7 @@ mod tests {
         let mut checked = 0;
         for seed in 0..6 {
             let scene = TabletopScene::generate(seed, &SceneParams::default()).expect("valid");
-            let cam = sample_camera_pose(seed, &ViewParams::default());
+            let cam = sample_camera_pose(seed, &ViewParams::default()).expect("valid view params");
             let id = (seed % scene.objects.len() as u64) as u16;
             let target = top_center(&scene, id);
             let Some(hand) = (0..8)

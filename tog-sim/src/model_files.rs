@@ -31,12 +31,16 @@ pub const SDF_PADDING: f64 = 0.015;
 
 /// Writes `nontextured.ply`, `textured.obj` and `textured.sdf` of `shape` into `dir`
 /// (created if missing); `seed` fixes the point sampling. The bytes depend only on the
-/// inputs.
+/// inputs. `Err` (before anything is written) when the shape fails
+/// [`ObjectShape::validate`].
 pub fn write_model_files(dir: &Path, shape: &ObjectShape, seed: u64) -> Result<()> {
+    shape.validate()?;
+    let ply = ply_bytes(shape, seed)?;
+    let sdf = sdf_text(shape)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    write(&dir.join("nontextured.ply"), &ply_bytes(shape, seed))?;
+    write(&dir.join("nontextured.ply"), &ply)?;
     write(&dir.join("textured.obj"), obj_text(shape).as_bytes())?;
-    write(&dir.join("textured.sdf"), sdf_text(shape).as_bytes())
+    write(&dir.join("textured.sdf"), sdf.as_bytes())
 }
 
 /// Writes beside the target and renames, so concurrent shards writing the same model
@@ -74,9 +78,10 @@ fn signed_distance_parts(
     -(from_parry_vector(proj.point) - p.coords).norm()
 }
 
-/// The PLY point cloud (positions and normals).
-pub fn ply_bytes(shape: &ObjectShape, seed: u64) -> Vec<u8> {
-    let points = surface_points(shape, PLY_SPACING, seed);
+/// The PLY point cloud (positions and normals); `Err` when the shape fails
+/// [`ObjectShape::validate`].
+pub fn ply_bytes(shape: &ObjectShape, seed: u64) -> Result<Vec<u8>> {
+    let points = surface_points(shape, PLY_SPACING, seed)?;
     let parry = shape.parry_shape();
     let mut out = format!(
         "ply\nformat binary_little_endian 1.0\ncomment TOG object model, surface samples {} mm apart\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nend_header\n",
@@ -90,7 +95,7 @@ pub fn ply_bytes(shape: &ObjectShape, seed: u64) -> Vec<u8> {
             out.extend_from_slice(&(v as f32).to_le_bytes());
         }
     }
-    out
+    Ok(out)
 }
 
 /// The OBJ mesh.
@@ -102,13 +107,17 @@ pub fn obj_text(shape: &ObjectShape) -> String {
         let _ = writeln!(s, "v {:.6} {:.6} {:.6}", v.x, v.y, v.z);
     }
     for f in &faces {
-        let _ = writeln!(s, "f {} {} {}", f[0] + 1, f[1] + 1, f[2] + 1);
+        // OBJ counts from 1; u64 so that no index (even a bad hull's) overflows
+        let [a, b, c] = f.map(|i| u64::from(i) + 1);
+        let _ = writeln!(s, "f {a} {b} {c}");
     }
     s
 }
 
-/// The SDF grid as dex-net's text format.
-pub fn sdf_text(shape: &ObjectShape) -> String {
+/// The SDF grid as dex-net's text format; `Err` when the shape fails
+/// [`ObjectShape::validate`].
+pub fn sdf_text(shape: &ObjectShape) -> Result<String> {
+    shape.validate()?;
     let (vertices, _) = shape.trimesh();
     let (mut lo, mut hi) = (
         Vector3::repeat(f64::INFINITY),
@@ -166,7 +175,7 @@ pub fn sdf_text(shape: &ObjectShape) -> String {
     for s in slices {
         out.push_str(&s);
     }
-    out
+    Ok(out)
 }
 
 #[cfg(test)]
@@ -179,7 +188,7 @@ mod tests {
         let shape = ObjectShape::primitive(Primitive::Box {
             half_extents: [0.01, 0.01, 0.01],
         });
-        let text = sdf_text(&shape);
+        let text = sdf_text(&shape).expect("valid shape");
         let mut lines = text.lines();
         let dims: Vec<usize> = lines
             .next()
@@ -201,5 +210,21 @@ mod tests {
         let c = dims[0] / 2;
         assert!(at(c, c, c) < -0.009, "centre {}", at(c, c, c));
         assert!(at(0, 0, 0) > 0.02, "corner {}", at(0, 0, 0));
+    }
+
+    #[test]
+    fn a_bad_shape_writes_nothing_and_is_an_error() {
+        let shape = ObjectShape::primitive(Primitive::Capsule {
+            radius: 0.0,
+            half_height: 0.03,
+        });
+        // refused before the directory is created: nothing touches the disk
+        let root = tempfile::tempdir().expect("tempdir");
+        let dir = root.path().join("model");
+        let err = write_model_files(&dir, &shape, 0).expect_err("zero radius");
+        assert!(err.to_string().contains("radius"), "{err}");
+        assert!(!dir.exists());
+        let err = sdf_text(&ObjectShape { pieces: Vec::new() }).expect_err("no pieces");
+        assert!(err.to_string().contains("pieces"), "{err}");
     }
 }

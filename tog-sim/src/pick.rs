@@ -83,6 +83,51 @@ impl Default for PickParams {
     }
 }
 
+impl PickParams {
+    /// Checks the parameters: `finger_force_range` finite with `0 <= min <= max` and
+    /// `max > 0` N; `finger_friction`, `squeeze_safety`, `torsion_patch_radius`, `kp`,
+    /// `kp_finger`, `close_speed`, `hold_time` and `lift_height` finite and >= 0.
+    pub fn validate(&self) -> Result<()> {
+        let (fmin, fmax) = self.finger_force_range;
+        if !(fmin.is_finite() && fmax.is_finite() && fmin >= 0.0 && fmin <= fmax && fmax > 0.0) {
+            return Err(Error::invalid_argument(
+                "pick params",
+                format!(
+                    "finger_force_range must be (min, max) with 0 <= min <= max and max > 0 N, \
+                     finite (the 2F-85 reaches 235 N), got ({fmin}, {fmax})"
+                ),
+            ));
+        }
+        let r = self.torsion_patch_radius;
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(Error::invalid_argument(
+                "pick params",
+                format!(
+                    "torsion_patch_radius must be ≥ 0 m (0 turns the soft fingers off), not {r}"
+                ),
+            ));
+        }
+        let non_negative = [
+            ("finger_friction", self.finger_friction),
+            ("squeeze_safety", self.squeeze_safety),
+            ("kp", self.kp),
+            ("kp_finger", self.kp_finger),
+            ("close_speed", self.close_speed),
+            ("hold_time", self.hold_time),
+            ("lift_height", self.lift_height),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid_argument(
+                    "pick params",
+                    format!("{name} must be finite and >= 0, got {v}"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// How an episode ended.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case", tag = "class")]
@@ -282,7 +327,9 @@ struct ReplyFrame {
 
 /// Runs `plan` in DART on `scene` (settled, world frame) with the robot at `base`
 /// (`T_world←base`) and reports the outcome for target `target`. A plan without a
-/// trajectory is [`PickOutcome::NoFeasiblePlan`] without simulating.
+/// trajectory is [`PickOutcome::NoFeasiblePlan`] without simulating. `Err` for params
+/// that fail [`PickParams::validate`], a scene that fails [`TabletopScene::validate`] or
+/// a plan that does not fit the robot.
 pub fn execute_plan(
     scene: &TabletopScene,
     target: u16,
@@ -292,13 +339,7 @@ pub fn execute_plan(
     base: &Isometry3<f64>,
     params: &PickParams,
 ) -> Result<PickReport> {
-    let r = params.torsion_patch_radius;
-    if !(r.is_finite() && r >= 0.0) {
-        return Err(Error::invalid_argument(
-            "params",
-            format!("torsion_patch_radius must be ≥ 0 m (0 turns the soft fingers off), not {r}"),
-        ));
-    }
+    params.validate()?;
     let Some(traj) = &plan.trajectory else {
         return Ok(PickReport {
             outcome: PickOutcome::NoFeasiblePlan,
@@ -313,6 +354,7 @@ pub fn execute_plan(
             frames: Vec::new(),
         });
     };
+    scene.validate()?;
     let Some(t) = scene.objects.iter().position(|o| o.id == target) else {
         return Err(Error::invalid_argument(
             "target",
@@ -503,4 +545,46 @@ pub fn execute_plan(
         finger_touches: reply.first_touch,
         frames,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tog_planning::{PlanOutcome, UR5E_2F85_URDF};
+
+    #[test]
+    fn a_bad_finger_force_range_is_an_error_before_any_physics() {
+        assert!(PickParams::default().validate().is_ok());
+        let scene = TabletopScene {
+            seed: 0,
+            objects: Vec::new(),
+        };
+        let plan = GraspPlan::failed(PlanOutcome::NoGrasps, Vec::new());
+        let robot = RobotModel::ur5e_2f85();
+        for range in [
+            (235.0, 20.0),
+            (f64::NAN, 235.0),
+            (20.0, f64::INFINITY),
+            (-1.0, 235.0),
+        ] {
+            let params = PickParams {
+                finger_force_range: range,
+                ..PickParams::default()
+            };
+            let err = execute_plan(
+                &scene,
+                0,
+                &plan,
+                &robot,
+                UR5E_2F85_URDF,
+                &Isometry3::identity(),
+                &params,
+            )
+            .expect_err("bad force range");
+            assert!(
+                err.to_string().contains("finger_force_range"),
+                "{range:?}: {err}"
+            );
+        }
+    }
 }

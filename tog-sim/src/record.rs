@@ -169,6 +169,7 @@ type Instant<'a> = (f64, &'a [f64], &'a [Isometry3<f64>]);
 
 /// Writes `rec` to `path` (see the [module docs](self)); returns the path.
 pub fn record_episode(path: impl AsRef<Path>, rec: &EpisodeRecording<'_>) -> Result<PathBuf> {
+    rec.scene.validate()?;
     let Some(camera_to_base) = rec.frame.camera_to_base().copied() else {
         return Err(Error::invalid_argument(
             "frame",
@@ -286,7 +287,7 @@ mod tests {
     #[test]
     fn an_episode_without_execution_records_the_observation_and_bad_input_is_refused() {
         let scene = TabletopScene::generate(3, &SceneParams::default()).expect("scene");
-        let camera = sample_camera_pose(3, &ViewParams::default());
+        let camera = sample_camera_pose(3, &ViewParams::default()).expect("valid view params");
         let out = render(&scene, &CameraIntrinsics::d435_640x480(), &camera).expect("render");
         let robot = RobotModel::ur5e_2f85();
         let base = robot_base_pose();

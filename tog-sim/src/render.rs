@@ -61,7 +61,8 @@ const AMBIENT: f64 = 0.35;
 /// Rays stop after this distance, metres.
 const MAX_RANGE: f64 = 5.0;
 
-/// Renders `scene` seen by a camera with `intrinsics` at `camera_pose` (`T_table←camera`).
+/// Renders `scene` seen by a camera with `intrinsics` at `camera_pose` (`T_table←camera`);
+/// `Err` for bad intrinsics or a scene that fails [`TabletopScene::validate`].
 pub fn render(
     scene: &TabletopScene,
     intrinsics: &CameraIntrinsics,
@@ -79,6 +80,7 @@ pub fn render_with_hand(
     hand: Option<&PointingHand>,
 ) -> Result<RenderOutput> {
     intrinsics.validate()?;
+    scene.validate()?;
     let mut bodies: Vec<Body> = scene
         .objects
         .iter()
@@ -238,6 +240,32 @@ mod tests {
     use crate::scene::{Primitive, SceneObject, SceneParams, ViewParams, sample_camera_pose};
 
     #[test]
+    fn a_shape_parry_refuses_is_an_error_not_a_panic() {
+        let mut object = SceneObject::primitive(
+            0,
+            Primitive::Cylinder {
+                radius: f64::NAN,
+                half_height: 0.05,
+            },
+            Isometry3::translation(0.0, 0.0, 0.05),
+            ("red", [200, 0, 0]),
+        );
+        let k = CameraIntrinsics::d435_640x480()
+            .scaled(16, 12)
+            .expect("valid");
+        let cam = tog_core::geometry::look_at(&Point3::new(0.0, 0.0, 0.6), &Point3::origin());
+        let scene = |object: &SceneObject| TabletopScene {
+            seed: 0,
+            objects: vec![object.clone()],
+        };
+        let err = render(&scene(&object), &k, &cam).expect_err("NaN radius");
+        assert!(err.to_string().contains("radius"), "{err}");
+        object.shape.pieces.clear();
+        let err = render(&scene(&object), &k, &cam).expect_err("no pieces");
+        assert!(err.to_string().contains("pieces"), "{err}");
+    }
+
+    #[test]
     fn a_box_seen_from_straight_above_has_the_right_depth_and_label() {
         let scene = TabletopScene {
             seed: 0,
@@ -311,7 +339,7 @@ mod tests {
     #[test]
     fn a_hand_out_of_view_changes_nothing() {
         let scene = TabletopScene::generate(5, &SceneParams::default()).expect("valid");
-        let cam = sample_camera_pose(5, &ViewParams::default());
+        let cam = sample_camera_pose(5, &ViewParams::default()).expect("valid view params");
         let k = CameraIntrinsics::d435_640x480()
             .scaled(160, 120)
             .expect("valid");
@@ -332,7 +360,7 @@ mod tests {
     #[test]
     fn renders_are_deterministic() {
         let scene = TabletopScene::generate(3, &SceneParams::default()).expect("valid");
-        let cam = sample_camera_pose(3, &ViewParams::default());
+        let cam = sample_camera_pose(3, &ViewParams::default()).expect("valid view params");
         let k = CameraIntrinsics::d435_640x480()
             .scaled(160, 120)
             .expect("valid");

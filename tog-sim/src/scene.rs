@@ -294,6 +294,42 @@ impl TabletopScene {
         Ok(Self { seed, objects })
     }
 
+    /// Checks every object: its shape ([`ObjectShape::validate`]), a finite pose and an
+    /// id below `u16::MAX` (labels are `id + 1`). Rendering, ground truth, collision
+    /// labels and settling call it, so a hand-built or deserialized scene that parry
+    /// would refuse is an error, not a panic.
+    pub fn validate(&self) -> Result<()> {
+        for o in &self.objects {
+            let what = || format!("object {} ({} {})", o.id, o.color_name, o.category);
+            if o.id == u16::MAX {
+                return Err(Error::invalid_argument(
+                    "scene objects",
+                    format!(
+                        "{}: `id` must be below {} (labels are id + 1)",
+                        what(),
+                        u16::MAX
+                    ),
+                ));
+            }
+            let pose = &o.pose;
+            if !(pose.translation.vector.iter().all(|v| v.is_finite())
+                && pose.rotation.coords.iter().all(|v| v.is_finite()))
+            {
+                return Err(Error::invalid_argument(
+                    "scene objects",
+                    format!("{}: `pose` must be finite, got {pose:?}", what()),
+                ));
+            }
+            if let Some(problem) = o.shape.problem() {
+                return Err(Error::invalid_argument(
+                    "scene objects",
+                    format!("{}: shape: {problem}", what()),
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The object with this id.
     pub fn object(&self, id: u16) -> Option<&SceneObject> {
         self.objects.get(usize::from(id))
@@ -386,8 +422,46 @@ impl Default for ViewParams {
     }
 }
 
-/// A camera pose `T_table←camera` looking down at the table centre, sampled with `seed`.
-pub fn sample_camera_pose(seed: u64, params: &ViewParams) -> Isometry3<f64> {
+impl ViewParams {
+    /// Checks the ranges: `height` finite with `0 < low <= high` metres, `tilt_deg`
+    /// finite with `0 <= low <= high < 90` degrees (the camera looks down at the table),
+    /// `look_jitter` finite and >= 0 metres.
+    pub fn validate(&self) -> Result<()> {
+        let (h0, h1) = self.height;
+        if !(h0.is_finite() && h1.is_finite() && h0 > 0.0 && h0 <= h1) {
+            return Err(Error::invalid_argument(
+                "view params",
+                format!(
+                    "height must be a range (low, high) of finite heights above the table with \
+                     0 < low <= high, metres, got ({h0}, {h1})"
+                ),
+            ));
+        }
+        let (t0, t1) = self.tilt_deg;
+        if !(t0.is_finite() && t1.is_finite() && t0 >= 0.0 && t0 <= t1 && t1 < 90.0) {
+            return Err(Error::invalid_argument(
+                "view params",
+                format!(
+                    "tilt_deg must be a range (low, high) with 0 <= low <= high < 90 degrees \
+                     (the camera looks down at the table), got ({t0}, {t1})"
+                ),
+            ));
+        }
+        let j = self.look_jitter;
+        if !(j.is_finite() && j >= 0.0) {
+            return Err(Error::invalid_argument(
+                "view params",
+                format!("look_jitter must be finite and >= 0 m (0 turns it off), got {j}"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A camera pose `T_table←camera` looking down at the table centre, sampled with `seed`;
+/// `Err` when `params` fail [`ViewParams::validate`].
+pub fn sample_camera_pose(seed: u64, params: &ViewParams) -> Result<Isometry3<f64>> {
+    params.validate()?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_ca3e_0000_0001);
     let h = rng.random_range(params.height.0..=params.height.1);
     let tilt = rng
@@ -403,7 +477,7 @@ pub fn sample_camera_pose(seed: u64, params: &ViewParams) -> Isometry3<f64> {
         look.y + horizontal * azimuth.sin(),
         h,
     );
-    tog_core::geometry::look_at(&eye, &look)
+    Ok(tog_core::geometry::look_at(&eye, &look))
 }
 
 /// The visible pixel of object `id` nearest the centroid of its visible pixels (a
@@ -520,9 +594,75 @@ mod tests {
     }
 
     #[test]
+    fn bad_view_params_are_named() {
+        let cases = [
+            (
+                ViewParams {
+                    height: (0.7, 0.5),
+                    ..ViewParams::default()
+                },
+                "height",
+            ),
+            (
+                ViewParams {
+                    height: (0.5, f64::INFINITY),
+                    ..ViewParams::default()
+                },
+                "height",
+            ),
+            (
+                ViewParams {
+                    tilt_deg: (40.0, 20.0),
+                    ..ViewParams::default()
+                },
+                "tilt_deg",
+            ),
+            (
+                ViewParams {
+                    tilt_deg: (f64::NAN, 40.0),
+                    ..ViewParams::default()
+                },
+                "tilt_deg",
+            ),
+            (
+                ViewParams {
+                    look_jitter: -0.01,
+                    ..ViewParams::default()
+                },
+                "look_jitter",
+            ),
+        ];
+        for (p, field) in cases {
+            let err = sample_camera_pose(0, &p).expect_err("invalid view params");
+            assert!(err.to_string().contains(field), "{field}: {err}");
+        }
+        let still = ViewParams {
+            height: (0.6, 0.6),
+            tilt_deg: (30.0, 30.0),
+            look_jitter: 0.0,
+        };
+        assert!(
+            sample_camera_pose(0, &still).is_ok(),
+            "empty ranges are valid"
+        );
+    }
+
+    #[test]
+    fn a_scene_with_a_bad_shape_is_refused() {
+        let mut scene = TabletopScene::generate(0, &SceneParams::default()).expect("valid params");
+        assert!(scene.validate().is_ok());
+        scene.objects[0].shape = ObjectShape::primitive(Primitive::Cylinder {
+            radius: -0.02,
+            half_height: 0.05,
+        });
+        let err = scene.validate().expect_err("negative radius");
+        assert!(err.to_string().contains("radius"), "{err}");
+    }
+
+    #[test]
     fn cameras_look_down_at_the_table() {
         for seed in 0..20 {
-            let t = sample_camera_pose(seed, &ViewParams::default());
+            let t = sample_camera_pose(seed, &ViewParams::default()).expect("valid params");
             let z = t.rotation * Vector3::z();
             let tilt = (-z.z).acos().to_degrees();
             assert!((19.9..=40.1).contains(&tilt), "tilt {tilt}");

@@ -231,9 +231,13 @@ mod tests {
         let k = CameraIntrinsics::graspnet_realsense()
             .scaled(320, 180)
             .expect("valid");
-        render(&scene, &k, &sample_camera_pose(4, &ViewParams::default()))
-            .expect("renders")
-            .frame
+        render(
+            &scene,
+            &k,
+            &sample_camera_pose(4, &ViewParams::default()).expect("valid view params"),
+        )
+        .expect("renders")
+        .frame
     }
 
     #[test]

@@ -126,7 +126,42 @@ impl ObjectShape {
         }
     }
 
+    /// Checks that every piece can be built as a parry shape: at least one piece, finite
+    /// piece poses, primitive sizes finite and > 0 (a capsule's `half_height` >= 0), and
+    /// hulls of at least 4 finite vertices and 4 faces, with face indices in range, that
+    /// span a volume. Shapes of the library and of [`ObjectShape::convex`] pass; a
+    /// hand-built or deserialized one may not. Rendering, ground truth, annotation,
+    /// model files and settling call it (through [`TabletopScene::validate`] for
+    /// scenes) before building parry shapes.
+    ///
+    /// [`TabletopScene::validate`]: crate::scene::TabletopScene::validate
+    pub fn validate(&self) -> Result<()> {
+        match self.problem() {
+            Some(problem) => Err(Error::invalid_argument("shape", problem)),
+            None => Ok(()),
+        }
+    }
+
+    /// What [`ObjectShape::validate`] objects to, if anything.
+    pub(crate) fn problem(&self) -> Option<String> {
+        if self.pieces.is_empty() {
+            return Some(
+                "`pieces` is empty; a shape needs at least one piece (build it with \
+                 ObjectShape::primitive or ObjectShape::convex)"
+                    .into(),
+            );
+        }
+        self.pieces
+            .iter()
+            .enumerate()
+            .find_map(|(i, p)| piece_problem(p).map(|problem| format!("pieces[{i}]: {problem}")))
+    }
+
     /// Each piece as a parry shape and its pose in the object frame.
+    ///
+    /// # Panics
+    ///
+    /// If the shape fails [`ObjectShape::validate`] (parry refuses the piece).
     pub fn parts(&self) -> Vec<(Isometry3<f64>, SharedShape)> {
         self.pieces
             .iter()
@@ -138,6 +173,11 @@ impl ObjectShape {
     }
 
     /// The parry shape of the union in the object frame.
+    ///
+    /// # Panics
+    ///
+    /// If the shape fails [`ObjectShape::validate`] (parry refuses an empty compound or
+    /// a bad piece).
     pub fn parry_shape(&self) -> SharedShape {
         let parts = self.parts();
         match parts.as_slice() {
@@ -184,6 +224,79 @@ impl ObjectShape {
     }
 }
 
+/// What makes `piece` unusable as a parry shape, if anything (see
+/// [`ObjectShape::validate`]).
+fn piece_problem(piece: &Piece) -> Option<String> {
+    let pose = &piece.pose;
+    if !(pose.translation.vector.iter().all(|v| v.is_finite())
+        && pose.rotation.coords.iter().all(|v| v.is_finite()))
+    {
+        return Some(format!("`pose` must be finite, got {pose:?}"));
+    }
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    match &piece.geometry {
+        PieceGeometry::Primitive(Primitive::Box { half_extents }) => (!half_extents
+            .iter()
+            .all(|&v| positive(v)))
+        .then(|| format!("box `half_extents` must be finite and > 0 m, got {half_extents:?}")),
+        PieceGeometry::Primitive(Primitive::Cylinder {
+            radius,
+            half_height,
+        }) => (!(positive(*radius) && positive(*half_height))).then(|| {
+            format!(
+                "cylinder `radius` and `half_height` must be finite and > 0 m, got radius \
+                 {radius} and half_height {half_height}"
+            )
+        }),
+        PieceGeometry::Primitive(Primitive::Sphere { radius }) => (!positive(*radius))
+            .then(|| format!("sphere `radius` must be finite and > 0 m, got {radius}")),
+        PieceGeometry::Primitive(Primitive::Capsule {
+            radius,
+            half_height,
+        }) => (!(positive(*radius) && half_height.is_finite() && *half_height >= 0.0)).then(|| {
+            format!(
+                "capsule `radius` must be finite and > 0 m and `half_height` finite and \
+                     >= 0 m, got radius {radius} and half_height {half_height}"
+            )
+        }),
+        PieceGeometry::Convex(h) => hull_problem(h),
+    }
+}
+
+/// What makes a hull unusable (see [`ObjectShape::validate`]), if anything.
+fn hull_problem(h: &ConvexHull) -> Option<String> {
+    if h.vertices.len() < 4 || h.faces.len() < 4 {
+        return Some(format!(
+            "a convex hull needs at least 4 `vertices` and 4 `faces`, got {} and {}; build it \
+             with ConvexHull::of",
+            h.vertices.len(),
+            h.faces.len()
+        ));
+    }
+    if let Some(v) = h.vertices.iter().find(|v| !v.iter().all(|c| c.is_finite())) {
+        return Some(format!("convex hull `vertices` must be finite, got {v:?}"));
+    }
+    let n = h.vertices.len();
+    if let Some(f) = h.faces.iter().find(|f| f.iter().any(|&i| i as usize >= n)) {
+        return Some(format!(
+            "convex hull face {f:?} in `faces` indexes past its {n} vertices"
+        ));
+    }
+    let pts: Vec<_> = h
+        .vertices
+        .iter()
+        .map(|v| to_parry_vector(&Vector3::from(*v)))
+        .collect();
+    if SharedShape::convex_hull(&pts).is_none() {
+        return Some(
+            "convex hull `vertices` span no volume (they are coplanar or repeated); build \
+             it with ConvexHull::of"
+                .into(),
+        );
+    }
+    None
+}
+
 /// The parry shape of a piece and the pose of that shape in the piece frame (parry
 /// cylinders stand along y, ours along z: a quarter turn about x).
 fn piece_shape(g: &PieceGeometry) -> (Isometry3<f64>, SharedShape) {
@@ -222,7 +335,8 @@ fn piece_shape(g: &PieceGeometry) -> (Isometry3<f64>, SharedShape) {
                 .collect();
             (
                 id,
-                SharedShape::convex_hull(&pts).expect("ConvexHull::of checked the hull"),
+                SharedShape::convex_hull(&pts)
+                    .expect("ObjectShape::validate at the entry points checked the hull"),
             )
         }
     }
@@ -401,6 +515,57 @@ mod tests {
                 "{p:?} mass"
             );
             assert!(mp.com.coords.norm() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn shapes_parry_refuses_are_named_by_validate() {
+        let cylinder = |radius: f64, half_height: f64| {
+            ObjectShape::primitive(Primitive::Cylinder {
+                radius,
+                half_height,
+            })
+        };
+        assert!(cylinder(0.02, 0.05).validate().is_ok());
+        for m in crate::objects::library() {
+            assert!(m.shape.validate().is_ok(), "library model {}", m.name);
+        }
+        let triangle = ConvexHull {
+            vertices: vec![[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.01, 0.0]],
+            faces: vec![[0, 1, 2], [0, 2, 1]],
+        };
+        let out_of_range = ConvexHull {
+            vertices: vec![
+                [0.0, 0.0, 0.0],
+                [0.01, 0.0, 0.0],
+                [0.0, 0.01, 0.0],
+                [0.0, 0.0, 0.01],
+            ],
+            faces: vec![[0, 1, 9]; 4],
+        };
+        let cases = [
+            (ObjectShape { pieces: Vec::new() }, "pieces"),
+            (cylinder(0.0, 0.05), "radius"),
+            (cylinder(f64::NAN, 0.05), "radius"),
+            (cylinder(0.02, -0.05), "half_height"),
+            (
+                ObjectShape::primitive(Primitive::Sphere { radius: 0.02 })
+                    .with(PieceGeometry::Convex(triangle), Isometry3::identity()),
+                "pieces[1]",
+            ),
+            (
+                ObjectShape {
+                    pieces: vec![Piece {
+                        geometry: PieceGeometry::Convex(out_of_range),
+                        pose: Isometry3::identity(),
+                    }],
+                },
+                "faces",
+            ),
+        ];
+        for (shape, field) in cases {
+            let err = shape.validate().expect_err("invalid shape");
+            assert!(err.to_string().contains(field), "{field}: {err}");
         }
     }
 

@@ -77,14 +77,17 @@ fn oracle_scores_high_random_low_and_bad_input_is_typed() {
         random_acc.add(&precision_table(&[r], eval.target_top_k));
 
         // scene level on the same grasps: at most 10 per object, 50 in all
-        let per_object = eval_view(&view, &good, &eval);
+        let per_object = eval_view(&view, &good, &eval).expect("eval");
         assert_eq!(per_object.len(), scene.object_ids.len());
         assert!(per_object.iter().all(|o| o.grasps.len() <= eval.per_object));
 
         // nothing to score is an outcome, not an error
         let none = eval_target(&view, &GraspSet::new(), t.obj_id, &eval).expect("empty");
         assert!(none.grasps.is_empty());
-        let table = precision_table(&eval_view(&view, &GraspSet::new(), &eval), 50);
+        let table = precision_table(
+            &eval_view(&view, &GraspSet::new(), &eval).expect("eval"),
+            50,
+        );
         assert!(table.iter().flatten().all(|&p| p == 0.0));
         // an object the view does not hold
         assert!(matches!(

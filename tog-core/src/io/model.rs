@@ -135,7 +135,8 @@ pub fn read_ply_points(path: &Path) -> Result<Vec<Point3<f64>>> {
                 std::str::from_utf8(body).map_err(|_| bad("ASCII body is not text".into()))?;
             let index = |name: &str| props.iter().position(|p| p.1 == name).unwrap_or(0);
             let (ix, iy, iz) = (index("x"), index("y"), index("z"));
-            let mut points = Vec::with_capacity(*count);
+            // a vertex line holds at least "0 0 0\n": a corrupt count reserves no more
+            let mut points = Vec::with_capacity((*count).min(text.len() / 6));
             for (n, line) in text.lines().take(*count).enumerate() {
                 let v: Vec<&str> = line.split_whitespace().collect();
                 let get = |i: usize| -> Result<f64> {
@@ -222,8 +223,12 @@ impl SdfGrid {
             return Err(bad(format!("resolution {r} or origin {o:?} is invalid")));
         }
         let dims = [d[0] as usize, d[1] as usize, d[2] as usize];
-        let n = dims[0] * dims[1] * dims[2];
-        let mut data = Vec::with_capacity(n);
+        let n = dims[0]
+            .checked_mul(dims[1])
+            .and_then(|n| n.checked_mul(dims[2]))
+            .ok_or_else(|| bad(format!("dimensions {d:?} overflow the number of values")))?;
+        // a value line holds at least "0\n": a corrupt header reserves no more
+        let mut data = Vec::with_capacity(n.min(text.len() / 2));
         for (i, line) in lines.enumerate().take(n) {
             let v: f64 = line
                 .trim()
@@ -292,6 +297,11 @@ mod tests {
         assert_format_error(read_ply_points(&p), "t.ply", "need 36 bytes");
         std::fs::write(&p, "not a ply").expect("write");
         assert_format_error(read_ply_points(&p), "t.ply", "end_header");
+        // an ASCII count no body can hold is an error, not a capacity overflow
+        for count in ["18446744073709551615", "1000000000000"] {
+            std::fs::write(&p, format!("ply\nformat ascii 1.0\nelement vertex {count}\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n")).expect("write");
+            assert_format_error(read_ply_points(&p), "t.ply", "the body has 1");
+        }
     }
 
     #[test]
@@ -311,5 +321,10 @@ mod tests {
         let short: String = text.lines().take(10).map(|l| format!("{l}\n")).collect();
         std::fs::write(&p, short).expect("write");
         assert_format_error(SdfGrid::read(&p), "m.sdf", "needs 12 values");
+        // corrupt headers that promise more than memory holds are format errors
+        std::fs::write(&p, "1e20 2 2\n0 0 0\n0.01\n0\n").expect("write");
+        assert_format_error(SdfGrid::read(&p), "m.sdf", "overflow");
+        std::fs::write(&p, "100000 100000 100000\n0 0 0\n0.01\n0\n").expect("write");
+        assert_format_error(SdfGrid::read(&p), "m.sdf", "needs 1000000000000000 values");
     }
 }

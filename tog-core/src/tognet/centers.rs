@@ -41,17 +41,24 @@ impl Default for CenterParams {
     }
 }
 
+/// The largest `kernel_sigma` and `blur_sigma` of [`CenterParams`], pixels.
+pub const MAX_SIGMA: f64 = 1000.0;
+
 impl CenterParams {
     fn validate(&self) -> Result<()> {
+        // the kernels span 3 σ each side: beyond MAX_SIGMA pixels they cover any image
         let ok = self.kernel_sigma > 0.0
+            && self.kernel_sigma <= MAX_SIGMA
             && self.blur_sigma >= 0.0
+            && self.blur_sigma <= MAX_SIGMA
             && self.grid > 0
             && (0.0..=1.0).contains(&self.threshold);
         if !ok {
             return Err(Error::invalid_argument(
                 "center params",
                 format!(
-                    "need kernel_sigma > 0, blur_sigma >= 0, grid > 0 and threshold in [0, 1], got {self:?}"
+                    "need kernel_sigma in (0, {MAX_SIGMA}] px, blur_sigma in [0, {MAX_SIGMA}] px, \
+                     grid > 0 and threshold in [0, 1], got {self:?}"
                 ),
             ));
         }
@@ -180,6 +187,16 @@ pub fn sample_centers(
             got: (heatmap.width, heatmap.height),
         });
     }
+    let want = heatmap.width as usize * heatmap.height as usize;
+    if heatmap.data.len() != want {
+        return Err(Error::BufferLength {
+            what: "heatmap",
+            width: heatmap.width,
+            height: heatmap.height,
+            expected: want,
+            got: heatmap.data.len(),
+        });
+    }
     let g = params.grid;
     let mut out = Vec::new();
     for v0 in (0..heatmap.height).step_by(g as usize) {
@@ -291,5 +308,30 @@ mod tests {
             sample_centers(&frame, &small, &params),
             Err(Error::SizeMismatch { .. })
         ));
+        let (w, h) = frame.size();
+        let short = Heatmap {
+            width: w,
+            height: h,
+            data: vec![0.5; 10],
+        };
+        assert!(matches!(
+            sample_centers(&frame, &short, &params),
+            Err(Error::BufferLength { .. })
+        ));
+        for sigma in [f64::INFINITY, 1e12, f64::NAN] {
+            for bad in [
+                CenterParams {
+                    blur_sigma: sigma,
+                    ..CenterParams::default()
+                },
+                CenterParams {
+                    kernel_sigma: sigma,
+                    ..CenterParams::default()
+                },
+            ] {
+                let err = graspable_heatmap(&frame, &GraspSet::new(), &bad).expect_err("sigma");
+                assert!(err.to_string().contains("sigma"), "{err}");
+            }
+        }
     }
 }

@@ -420,25 +420,16 @@ impl RegionShard {
             self.size = other.size;
             self.params = other.params;
         }
-        if other.size != self.size || other.params.patch != self.params.patch {
+        if other.size != self.size {
             return Err(Error::invalid_argument(
                 "shard",
                 format!(
-                    "patch geometry {:?} does not match {:?}",
-                    other.params.patch, self.params.patch
+                    "patches of side {} do not match the shard's {}",
+                    other.size, self.size
                 ),
             ));
         }
-        if other.params.radius != self.params.radius {
-            return Err(Error::invalid_argument(
-                "shard",
-                format!(
-                    "its labels were kept within {} m of the centre, the shards before it within {} m; \
-                     train on shards of one region-focal radius",
-                    other.params.radius, self.params.radius
-                ),
-            ));
-        }
+        check_same_regions(&self.params, &other.params)?;
         self.data.extend(other.data);
         self.valid.extend(other.valid);
         self.centers.extend(other.centers);
@@ -456,7 +447,7 @@ impl RegionShard {
         let mut xyz = Vec::with_capacity(n * 3 * plane);
         for i in 0..n {
             let p = self.patch(i);
-            rgb.extend(p[..3 * plane].iter().map(|v| (v * 255.0).round() as u8));
+            rgb.extend(p[..3 * plane].iter().map(|&v| rgb_byte(v)));
             xyz.extend_from_slice(&p[3 * plane..]);
         }
         let mut rows = Vec::new();
@@ -494,6 +485,80 @@ impl RegionShard {
     /// Reads a shard written by [`RegionShard::write`] (or by any tool that writes the
     /// same arrays).
     pub fn read(path: &Path) -> Result<Self> {
+        let raw = RawShard::read(path)?;
+        let plane = raw.size * raw.size;
+        let mut data = Vec::with_capacity(raw.len() * PATCH_CHANNELS * plane);
+        for i in 0..raw.len() {
+            data.extend(
+                raw.rgb[i * 3 * plane..(i + 1) * 3 * plane]
+                    .iter()
+                    .map(|&v| rgb_value(v)),
+            );
+            data.extend_from_slice(&raw.xyz[i * 3 * plane..(i + 1) * 3 * plane]);
+        }
+        Ok(Self {
+            size: raw.size,
+            data,
+            valid: raw.valid,
+            centers: raw.centers,
+            source: raw.source,
+            labels: raw.labels,
+            params: raw.params,
+        })
+    }
+}
+
+/// A stored RGB byte as the patch value the network reads.
+fn rgb_value(v: u8) -> f32 {
+    f32::from(v) / 255.0
+}
+
+/// A patch's RGB value as the byte [`RegionShard::write`] stores.
+fn rgb_byte(v: f32) -> u8 {
+    (v * 255.0).round() as u8
+}
+
+/// Whether shards drawn with `b` may follow shards drawn with `a` in one training set.
+fn check_same_regions(a: &RegionParams, b: &RegionParams) -> Result<()> {
+    if b.patch != a.patch {
+        return Err(Error::invalid_argument(
+            "shard",
+            format!("patch geometry {:?} does not match {:?}", b.patch, a.patch),
+        ));
+    }
+    if b.radius != a.radius {
+        return Err(Error::invalid_argument(
+            "shard",
+            format!(
+                "its labels were kept within {} m of the centre, the shards before it within {} m; \
+                 train on shards of one region-focal radius",
+                b.radius, a.radius
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// A shard file's arrays, checked against each other, in their stored types.
+struct RawShard {
+    size: usize,
+    /// `[N, 3, S, S]`.
+    rgb: Vec<u8>,
+    /// `[N, 3, S, S]`.
+    xyz: Vec<f32>,
+    valid: Vec<bool>,
+    centers: Vec<Point3<f64>>,
+    source: Vec<(u32, u32)>,
+    labels: Vec<Vec<RegionLabel>>,
+    params: RegionParams,
+}
+
+impl RawShard {
+    fn len(&self) -> usize {
+        self.centers.len()
+    }
+
+    fn read(path: &Path) -> Result<Self> {
         let mut arrays = read_npz(path)?;
         let bad = |reason: String| Error::format(path, reason);
         let mut take = |name: &str| {
@@ -520,6 +585,12 @@ impl RegionShard {
             return Err(bad(format!("`rgb` must be [N, 3, S, S], got {shape:?}")));
         }
         let (n, s) = (shape[0], shape[2]);
+        if s != params.patch.size {
+            return Err(bad(format!(
+                "its patches are {s} × {s} pixels but its `params` say {}",
+                params.patch.size
+            )));
+        }
         let expect = |a: &NpyArray, want: &[usize], name: &str| {
             if a.shape == want {
                 Ok(())
@@ -549,23 +620,16 @@ impl RegionShard {
                 "`label_start` must rise from 0 to the {m} label rows"
             )));
         }
-        let plane = s * s;
-        let rgb = bytes(rgb, "rgb")?;
-        let xyz = xyz.to_f32();
-        let mut data = Vec::with_capacity(n * PATCH_CHANNELS * plane);
-        for i in 0..n {
-            data.extend(
-                rgb[i * 3 * plane..(i + 1) * 3 * plane]
-                    .iter()
-                    .map(|&v| f32::from(v) / 255.0),
-            );
-            data.extend_from_slice(&xyz[i * 3 * plane..(i + 1) * 3 * plane]);
-        }
+        let xyz = match xyz.data {
+            NpyData::F32(v) => v,
+            _ => xyz.to_f32(),
+        };
         let c = centers.to_f64();
         let src = source.to_f64();
         Ok(Self {
             size: s,
-            data,
+            rgb: bytes(rgb, "rgb")?,
+            xyz,
             valid: valid.to_bool(),
             centers: c.chunks(3).map(|v| Point3::new(v[0], v[1], v[2])).collect(),
             source: src.chunks(2).map(|v| (v[0] as u32, v[1] as u32)).collect(),
@@ -580,6 +644,236 @@ impl RegionShard {
                 .collect(),
             params,
         })
+    }
+}
+
+/// The channel groups of a patch a network reads: R, G, B (channels 0-2) and X, Y
+/// (3-4); Z (5) is always read. [`TrainingPatches`] holds only these.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PatchChannels {
+    /// R, G, B.
+    pub rgb: bool,
+    /// X, Y.
+    pub xy: bool,
+}
+
+impl PatchChannels {
+    /// All six channels.
+    pub const ALL: Self = Self {
+        rgb: true,
+        xy: true,
+    };
+
+    /// Channels held per pixel.
+    pub fn count(self) -> usize {
+        1 + 3 * usize::from(self.rgb) + 2 * usize::from(self.xy)
+    }
+}
+
+impl Default for PatchChannels {
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
+/// Patches and their labels, as training batches read them: a [`RegionShard`] or the
+/// leaner [`TrainingPatches`].
+pub trait PatchSource {
+    /// Patch side `S`.
+    fn patch_size(&self) -> usize;
+    /// Number of patches.
+    fn num_patches(&self) -> usize;
+    /// Appends patch `i`, `[6, S, S]` (R, G, B, X, Y, Z), to `out`; a channel the source
+    /// does not hold is appended as zeros.
+    ///
+    /// # Panics
+    /// When `i` is not below [`PatchSource::num_patches`].
+    fn extend_patch(&self, i: usize, out: &mut Vec<f32>);
+    /// The labels of patch `i`.
+    fn labels_of(&self, i: usize) -> &[RegionLabel];
+}
+
+impl PatchSource for RegionShard {
+    fn patch_size(&self) -> usize {
+        self.size
+    }
+
+    fn num_patches(&self) -> usize {
+        self.len()
+    }
+
+    fn extend_patch(&self, i: usize, out: &mut Vec<f32>) {
+        out.extend_from_slice(self.patch(i));
+    }
+
+    fn labels_of(&self, i: usize) -> &[RegionLabel] {
+        &self.labels[i]
+    }
+}
+
+/// Region patches held for training in less memory than [`RegionShard`]s: only the
+/// [`PatchChannels`] the network reads, RGB as the bytes the shard file stores, and no
+/// validity mask or region centres (training reads neither). A 64 × 64 patch takes
+/// 60 KiB with every channel, 48 KiB without RGB and 16 KiB with Z alone, against a
+/// `RegionShard`'s 100 KiB.
+///
+/// The values [`PatchSource::extend_patch`] gives are those of the same patch read as a
+/// `RegionShard` from the same file, bit for bit, with the channels not held as zeros.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct TrainingPatches {
+    size: usize,
+    channels: PatchChannels,
+    /// `[N, 3, S, S]` when `channels.rgb`, else empty.
+    rgb: Vec<u8>,
+    /// `[N, 3, S, S]` (X, Y, Z) when `channels.xy`, else `[N, S, S]` (Z).
+    xyz: Vec<f32>,
+    /// `(scene id, view)` of each patch.
+    pub source: Vec<(u32, u32)>,
+    /// Labels of each patch.
+    pub labels: Vec<Vec<RegionLabel>>,
+    /// How the regions were drawn.
+    pub params: RegionParams,
+}
+
+impl TrainingPatches {
+    /// Reads the `channels` of a shard file written by [`RegionShard::write`].
+    ///
+    /// # Errors
+    /// As [`RegionShard::read`].
+    pub fn read(path: &Path, channels: PatchChannels) -> Result<Self> {
+        let raw = RawShard::read(path)?;
+        let plane = raw.size * raw.size;
+        let xyz = if channels.xy {
+            raw.xyz
+        } else {
+            raw.xyz
+                .chunks_exact(3 * plane)
+                .flat_map(|p| &p[2 * plane..])
+                .copied()
+                .collect()
+        };
+        Ok(Self {
+            size: raw.size,
+            channels,
+            rgb: if channels.rgb { raw.rgb } else { Vec::new() },
+            xyz,
+            source: raw.source,
+            labels: raw.labels,
+            params: raw.params,
+        })
+    }
+
+    /// The `channels` of an in-memory shard, its RGB rounded to the bytes and its labels
+    /// to the `f32` rows [`RegionShard::write`] stores: the same as writing `shard` and
+    /// reading the file with [`TrainingPatches::read`].
+    pub fn from_shard(shard: &RegionShard, channels: PatchChannels) -> Self {
+        let plane = shard.size * shard.size;
+        let mut rgb = Vec::new();
+        let mut xyz = Vec::new();
+        for i in 0..shard.len() {
+            let p = shard.patch(i);
+            if channels.rgb {
+                rgb.extend(p[..3 * plane].iter().map(|&v| rgb_byte(v)));
+            }
+            let from = if channels.xy { 3 } else { 5 };
+            xyz.extend_from_slice(&p[from * plane..]);
+        }
+        Self {
+            size: shard.size,
+            channels,
+            rgb,
+            xyz,
+            source: shard.source.clone(),
+            labels: shard
+                .labels
+                .iter()
+                .map(|l| {
+                    l.iter()
+                        .map(|r| RegionLabel::from_row(&r.to_row()))
+                        .collect()
+                })
+                .collect(),
+            params: shard.params,
+        }
+    }
+
+    /// Appends another set (same patch geometry, region-focal radius and channels).
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when they differ; nothing is appended then.
+    pub fn append(&mut self, other: TrainingPatches) -> Result<()> {
+        if self.is_empty() && self.xyz.is_empty() {
+            *self = other;
+            return Ok(());
+        }
+        check_same_regions(&self.params, &other.params)?;
+        if other.channels != self.channels {
+            return Err(Error::invalid_argument(
+                "patches",
+                format!(
+                    "they hold the channels {:?}, the patches before them {:?}",
+                    other.channels, self.channels
+                ),
+            ));
+        }
+        self.rgb.extend(other.rgb);
+        self.xyz.extend(other.xyz);
+        self.source.extend(other.source);
+        self.labels.extend(other.labels);
+        Ok(())
+    }
+
+    /// Number of patches.
+    pub fn len(&self) -> usize {
+        self.source.len()
+    }
+
+    /// True without patches.
+    pub fn is_empty(&self) -> bool {
+        self.source.is_empty()
+    }
+
+    /// The channels held.
+    pub fn channels(&self) -> PatchChannels {
+        self.channels
+    }
+
+    /// Bytes of patch values held (the labels not counted).
+    pub fn patch_bytes(&self) -> usize {
+        self.rgb.len() + self.xyz.len() * std::mem::size_of::<f32>()
+    }
+}
+
+impl PatchSource for TrainingPatches {
+    fn patch_size(&self) -> usize {
+        self.size
+    }
+
+    fn num_patches(&self) -> usize {
+        self.len()
+    }
+
+    fn extend_patch(&self, i: usize, out: &mut Vec<f32>) {
+        let plane = self.size * self.size;
+        if self.channels.rgb {
+            out.extend(
+                self.rgb[i * 3 * plane..(i + 1) * 3 * plane]
+                    .iter()
+                    .map(|&v| rgb_value(v)),
+            );
+        } else {
+            out.extend(std::iter::repeat_n(0.0, 3 * plane));
+        }
+        if self.channels.xy {
+            out.extend_from_slice(&self.xyz[i * 3 * plane..(i + 1) * 3 * plane]);
+        } else {
+            out.extend(std::iter::repeat_n(0.0, 2 * plane));
+            out.extend_from_slice(&self.xyz[i * plane..(i + 1) * plane]);
+        }
+    }
+
+    fn labels_of(&self, i: usize) -> &[RegionLabel] {
+        &self.labels[i]
     }
 }
 
@@ -753,6 +1047,122 @@ pub(crate) mod tests {
         std::fs::write(&path, b"PK\x03\x04 not a zip").expect("write junk");
         let err = RegionShard::read(&path).expect_err("corrupt shard");
         assert!(err.to_string().contains("s.npz"), "{err}");
+    }
+
+    /// [`TrainingPatches`] hold only the channels asked for, in 60 / 48 / 16 of a
+    /// [`RegionShard`]'s 100 bytes a pixel, and give the shard's values bit for bit.
+    #[test]
+    fn training_patches_hold_the_channels_asked_for_and_give_the_shards_values() {
+        let dir = tempfile::tempdir().expect("dir");
+        let params = RegionParams {
+            patch: PatchParams {
+                size: 4,
+                ..PatchParams::default()
+            },
+            ..RegionParams::default()
+        };
+        let mut shard = RegionShard::new(params);
+        let n = 3;
+        shard.data = (0..n * PATCH_CHANNELS * 16)
+            .map(|i| {
+                if i % 96 < 48 {
+                    ((i * 5) % 256) as f32 / 255.0 + 0.001
+                } else {
+                    (i as f32 * 0.37).sin()
+                }
+            })
+            .collect();
+        shard.valid = vec![true; n * 16];
+        shard.centers = vec![Point3::new(0.0, 0.0, 0.5); n];
+        shard.source = vec![(4, 0), (4, 1), (4, 2)];
+        shard.labels = vec![
+            vec![],
+            vec![label(Vector3::new(0.01, 0.0, 0.0), 0.2, 0.1, -0.2, 0.8)],
+            vec![],
+        ];
+        let path = dir.path().join("region_0004.npz");
+        shard.write(&path).expect("write");
+        let back = RegionShard::read(&path).expect("read");
+        for (channels, bytes_a_pixel) in [
+            (PatchChannels::ALL, 15),
+            (
+                PatchChannels {
+                    rgb: false,
+                    xy: true,
+                },
+                12,
+            ),
+            (
+                PatchChannels {
+                    rgb: true,
+                    xy: false,
+                },
+                7,
+            ),
+            (
+                PatchChannels {
+                    rgb: false,
+                    xy: false,
+                },
+                4,
+            ),
+        ] {
+            let lean = TrainingPatches::read(&path, channels).expect("read lean");
+            assert_eq!(
+                lean,
+                TrainingPatches::from_shard(&shard, channels),
+                "{channels:?}"
+            );
+            assert_eq!(lean.len(), n);
+            assert_eq!(lean.labels, back.labels);
+            assert_eq!(lean.source, back.source);
+            assert_eq!(lean.patch_bytes(), n * 16 * bytes_a_pixel, "{channels:?}");
+            for i in 0..n {
+                let (mut a, mut b) = (Vec::new(), Vec::new());
+                back.extend_patch(i, &mut a);
+                lean.extend_patch(i, &mut b);
+                assert_eq!(b.len(), PATCH_CHANNELS * 16);
+                for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+                    let held = match k / 16 {
+                        0..=2 => channels.rgb,
+                        3 | 4 => channels.xy,
+                        _ => true,
+                    };
+                    let want = if held { *x } else { 0.0 };
+                    assert_eq!(
+                        y.to_bits(),
+                        want.to_bits(),
+                        "{channels:?} patch {i} value {k}"
+                    );
+                }
+            }
+        }
+        // sets append only with the same channels and radius; a refused one adds nothing
+        let mut all = TrainingPatches::default();
+        all.append(TrainingPatches::read(&path, PatchChannels::ALL).expect("read"))
+            .expect("first");
+        all.append(TrainingPatches::read(&path, PatchChannels::ALL).expect("read"))
+            .expect("same channels");
+        assert_eq!(all.len(), 2 * n);
+        let no_rgb = PatchChannels {
+            rgb: false,
+            xy: true,
+        };
+        let err = all
+            .append(TrainingPatches::read(&path, no_rgb).expect("read"))
+            .expect_err("other channels");
+        assert!(err.to_string().contains("channels"), "{err}");
+        let mut wide = TrainingPatches::from_shard(&shard, PatchChannels::ALL);
+        wide.params.radius = 0.04;
+        assert!(all.append(wide).is_err());
+        assert_eq!(all.len(), 2 * n);
+        // a file whose patch side contradicts its params is refused by both readers
+        let mut odd = shard.clone();
+        odd.params.patch.size = 5;
+        odd.write(&path).expect("write");
+        let err = TrainingPatches::read(&path, PatchChannels::ALL).expect_err("5 against 4");
+        assert!(err.to_string().contains("4 × 4"), "{err}");
+        assert!(RegionShard::read(&path).is_err());
     }
 
     #[test]

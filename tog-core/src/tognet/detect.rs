@@ -138,6 +138,27 @@ pub fn decode_regions(
         ));
     }
     let cells = THETA_BINS * NUM_ANCHORS;
+    let k = preds.len;
+    for (name, got, want) in [
+        ("theta_prob", preds.theta_prob.len(), k * THETA_BINS),
+        ("theta_residual", preds.theta_residual.len(), k * THETA_BINS),
+        ("anchor_prob", preds.anchor_prob.len(), k * cells),
+        ("anchor_reg", preds.anchor_reg.len(), k * cells * 4),
+    ] {
+        if got != want {
+            return Err(Error::invalid_argument(
+                "preds",
+                format!("`{name}` holds {got} values; {k} regions need {want}"),
+            ));
+        }
+    }
+    if !(max_width.is_finite() && max_width > 0.0) {
+        return Err(Error::invalid_argument(
+            "max_width",
+            format!("must be a positive number of metres (the gripper's opening), got {max_width}"),
+        ));
+    }
+    config.validate()?;
     let mut out = GraspSet::new();
     for (k, c) in centers.iter().enumerate() {
         let mut scored: Vec<(f64, usize)> = (0..cells)
@@ -691,6 +712,38 @@ mod tests {
     fn grasp(width: f64) -> Grasp {
         // approach +x, closing +y, grasp point at the origin
         Grasp::from_pose(&Isometry3::identity(), width, 0.02, 1.0)
+    }
+
+    /// Predictions built by hand (another backend's outputs) are checked before use.
+    #[test]
+    fn malformed_predictions_are_errors() {
+        let cells = THETA_BINS * NUM_ANCHORS;
+        let good = RegionPredictions {
+            len: 1,
+            theta_prob: vec![1.0 / 6.0; THETA_BINS],
+            theta_residual: vec![0.0; THETA_BINS],
+            anchor_prob: vec![0.5; cells],
+            anchor_reg: vec![0.0; 4 * cells],
+        };
+        let centre = [Point3::new(0.0, 0.0, 0.5)];
+        let config = TogNetConfig::default();
+        let got = decode_regions(&good, &centre, &config, 5, 0.085).expect("well formed");
+        assert!(!got.is_empty());
+        let short = RegionPredictions {
+            anchor_reg: vec![0.0; 4],
+            ..good.clone()
+        };
+        let err = decode_regions(&short, &centre, &config, 5, 0.085).expect_err("short");
+        assert!(err.to_string().contains("anchor_reg"), "{err}");
+        for bad in [f64::NAN, -0.01, 0.0] {
+            let err = decode_regions(&good, &centre, &config, 5, bad).expect_err("max_width");
+            assert!(err.to_string().contains("max_width"), "{err}");
+        }
+        let wrong = TogNetConfig {
+            max_offset: -0.02,
+            ..TogNetConfig::default()
+        };
+        assert!(decode_regions(&good, &centre, &wrong, 5, 0.085).is_err());
     }
 
     #[test]

@@ -45,6 +45,13 @@ pub enum StemKind {
     Fast,
 }
 
+/// The largest `width` and `modality_width` [`TogNetConfig::validate`] accepts.
+pub const MAX_WIDTH: usize = 256;
+/// The largest `hidden` and `theta_embed` [`TogNetConfig::validate`] accepts.
+pub const MAX_HIDDEN: usize = 8192;
+/// The largest patch side [`TogNetConfig::validate`] accepts, pixels.
+pub const MAX_PATCH: usize = 512;
+
 /// The architecture and everything stored with the weights.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -118,6 +125,23 @@ impl TogNetConfig {
                 "tognet config",
                 format!(
                     "width, modality_width, hidden and theta_embed must be > 0 and the patch at least 16 px, got {self:?}"
+                ),
+            ));
+        }
+        // a checkpoint's metadata is read before any tensor: a corrupt one must not
+        // build a network of terabytes
+        if self.width > MAX_WIDTH
+            || self.modality_width > MAX_WIDTH
+            || self.hidden > MAX_HIDDEN
+            || self.theta_embed > MAX_HIDDEN
+            || self.patch.size > MAX_PATCH
+        {
+            return Err(Error::invalid_argument(
+                "tognet config",
+                format!(
+                    "width and modality_width must be at most {MAX_WIDTH}, hidden and theta_embed \
+                     at most {MAX_HIDDEN} and the patch at most {MAX_PATCH} px (the defaults: \
+                     16, 8, 256, 32 and 64 px), got {self:?}"
                 ),
             ));
         }

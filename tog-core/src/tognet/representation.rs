@@ -109,7 +109,8 @@ pub fn encode(grasp: &Grasp, center: &Point3<f64>, max_offset: f64) -> Option<Lo
 }
 
 /// The camera-frame grasp of `local` at `center` with graspnet `depth`, the offset
-/// clipped to ±`max_offset`; `None` when `|γ| ≥ 60°`.
+/// clipped to ±`max_offset`; `None` when `|γ| ≥ 60°` or `max_offset` is not a
+/// non-negative number.
 pub fn decode(
     local: &LocalGrasp,
     center: &Point3<f64>,
@@ -117,7 +118,7 @@ pub fn decode(
     score: f64,
     max_offset: f64,
 ) -> Option<Grasp> {
-    if local.gamma.abs() >= MAX_GAMMA {
+    if local.gamma.abs() >= MAX_GAMMA || !(max_offset >= 0.0) {
         return None;
     }
     let offset = local.offset.map(|v| v.clamp(-max_offset, max_offset));

@@ -18,7 +18,7 @@ use burn::prelude::{Device, Tensor, TensorData};
 use burn::tensor::activation::{log_sigmoid, log_softmax, sigmoid};
 
 use super::augment::PatchSymmetry;
-use super::dataset::{HeadTargets, LabelTies, NUM_ANCHORS, RegionLabel, RegionShard};
+use super::dataset::{HeadTargets, LabelTies, NUM_ANCHORS, PatchSource, RegionLabel};
 use super::net::{TogNetModel, TogNetOutput};
 use super::representation::{OrientationAnchors, THETA_BINS};
 use crate::error::{Error, Result};
@@ -132,18 +132,24 @@ pub struct Batch {
     pub labelled: usize,
 }
 
-/// Assembles patches `idx` of `shard` and their `targets` into a batch on `device`.
-pub fn make_batch(
-    shard: &RegionShard,
+/// Assembles patches `idx` of `patches` (a [`RegionShard`](super::dataset::RegionShard) or the leaner
+/// [`TrainingPatches`](super::dataset::TrainingPatches)) and their `targets` into a
+/// batch on `device`.
+///
+/// # Panics
+/// When an index in `idx` is out of range of `patches` or `targets`.
+pub fn make_batch<P: PatchSource + ?Sized>(
+    patches: &P,
     targets: &[HeadTargets],
     idx: &[usize],
     device: &Device,
 ) -> Batch {
-    assemble(
-        shard.size,
-        idx.iter().map(|&i| (shard.patch(i), &targets[i])),
-        device,
-    )
+    let s = patches.patch_size();
+    let mut x = Vec::with_capacity(idx.len() * PATCH_CHANNELS * s * s);
+    for &i in idx {
+        patches.extend_patch(i, &mut x);
+    }
+    assemble(s, x, idx.iter().map(|&i| &targets[i]), device)
 }
 
 /// Like [`make_batch`], with patch `idx[k]` and its labels transformed by
@@ -152,8 +158,11 @@ pub fn make_batch(
 ///
 /// # Errors
 /// [`Error::InvalidArgument`] when `idx` and `symmetries` differ in length.
-pub fn make_augmented_batch(
-    shard: &RegionShard,
+///
+/// # Panics
+/// When an index in `idx` is out of range of `patches`.
+pub fn make_augmented_batch<P: PatchSource + ?Sized>(
+    patches: &P,
     idx: &[usize],
     symmetries: &[PatchSymmetry],
     anchors: &OrientationAnchors,
@@ -171,36 +180,36 @@ pub fn make_augmented_batch(
             ),
         ));
     }
-    let parts: Vec<(Vec<f32>, HeadTargets)> = idx
+    let s = patches.patch_size();
+    let mut x = Vec::with_capacity(idx.len() * PATCH_CHANNELS * s * s);
+    let (mut plain, mut turned) = (Vec::new(), Vec::new());
+    let targets: Vec<HeadTargets> = idx
         .iter()
         .zip(symmetries)
         .map(|(&i, sym)| {
-            let mut patch = Vec::new();
-            sym.apply_patch(shard.patch(i), shard.size, &mut patch);
-            let labels = sym.apply_labels(&shard.labels[i]);
-            let t = HeadTargets::encode_with(&labels, anchors, max_offset, ties);
-            (patch, t)
+            plain.clear();
+            patches.extend_patch(i, &mut plain);
+            sym.apply_patch(&plain, s, &mut turned);
+            x.extend_from_slice(&turned);
+            let labels = sym.apply_labels(patches.labels_of(i));
+            HeadTargets::encode_with(&labels, anchors, max_offset, ties)
         })
         .collect();
-    Ok(assemble(
-        shard.size,
-        parts.iter().map(|(p, t)| (p.as_slice(), t)),
-        device,
-    ))
+    Ok(assemble(s, x, targets.iter(), device))
 }
 
+/// A batch of the patch values `x` (`[B, 6, S, S]`) and their `targets`.
 fn assemble<'a>(
     s: usize,
-    parts: impl ExactSizeIterator<Item = (&'a [f32], &'a HeadTargets)>,
+    x: Vec<f32>,
+    targets: impl ExactSizeIterator<Item = &'a HeadTargets>,
     device: &Device,
 ) -> Batch {
-    let b = parts.len();
-    let mut x = Vec::with_capacity(b * PATCH_CHANNELS * s * s);
+    let b = targets.len();
     let (mut td, mut tr, mut tm) = (Vec::new(), Vec::new(), Vec::new());
     let (mut soft, mut reg, mut mask) = (Vec::new(), Vec::new(), Vec::new());
     let mut labelled = 0;
-    for (patch, t) in parts {
-        x.extend_from_slice(patch);
+    for t in targets {
         td.extend_from_slice(&t.theta_dist);
         tr.extend_from_slice(&t.theta_residual);
         tm.extend_from_slice(&t.theta_mask);
@@ -285,7 +294,7 @@ pub fn losses(out: &TogNetOutput, batch: &Batch, w: &LossWeights) -> Losses {
 mod tests {
     use super::*;
     use crate::patch::PatchParams;
-    use crate::tognet::dataset::RegionParams;
+    use crate::tognet::dataset::{RegionParams, RegionShard};
     use crate::tognet::net::{StemKind, TogNetConfig};
     use crate::tognet::representation::LocalGrasp;
     use burn::optim::{AdamWConfig, GradientsParams};
@@ -377,6 +386,103 @@ mod tests {
         }
         let err = augmented(&[PatchSymmetry::IDENTITY; 3]).expect_err("3 symmetries for 8 patches");
         assert!(err.to_string().contains("8 patches, 3 symmetries"), "{err}");
+    }
+
+    /// What `train_tognet` relies on when it holds only the channels the network reads:
+    /// a network without RGB sees the same batches, plain and augmented, from a
+    /// [`TrainingPatches`](crate::tognet::dataset::TrainingPatches) without RGB as from
+    /// the `RegionShard` read from the same file, and gives the same loss to the bit.
+    #[test]
+    fn lean_patches_give_a_network_the_batches_of_the_shard() {
+        use crate::tognet::dataset::{PatchChannels, TrainingPatches};
+        let config = TogNetConfig {
+            use_rgb: false,
+            ..tiny_config()
+        };
+        let (mut shard, _) = toy_shard(&config);
+        let plane = 32 * 32;
+        // RGB bytes and XYZ values that differ per pixel, so a misplaced plane shows
+        for (k, v) in shard.data.iter_mut().enumerate() {
+            let (c, px) = ((k / plane) % PATCH_CHANNELS, k % plane);
+            *v = if c < 3 {
+                ((k * 7) % 256) as f32 / 255.0
+            } else {
+                ((px * (c + 3)) % 97) as f32 * 0.013 - 0.6
+            };
+        }
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("region_0000.npz");
+        shard.write(&path).expect("write");
+        let shard = RegionShard::read(&path).expect("read");
+        let lean = TrainingPatches::read(
+            &path,
+            PatchChannels {
+                rgb: false,
+                xy: true,
+            },
+        )
+        .expect("read lean");
+        let full = TrainingPatches::read(&path, PatchChannels::ALL).expect("read full");
+        let anchors = OrientationAnchors::default();
+        let max = crate::tognet::representation::MAX_OFFSET;
+        let targets: Vec<HeadTargets> = shard
+            .labels
+            .iter()
+            .map(|l| HeadTargets::encode(l, &anchors, max))
+            .collect();
+        let device = Device::flex();
+        device.seed(3);
+        let model = TogNetModel::new(&config, &device).expect("model").valid();
+        let idx = [5, 0, 3, 3, 7, 2];
+        let w = LossWeights::default();
+        let values = |b: &Batch| b.patches.clone().try_into_vec_as::<f32>().expect("f32");
+        let loss = |b: Batch| -> f32 {
+            losses(&model.forward(b.patches.clone()), &b, &w)
+                .total
+                .into_scalar()
+        };
+        let syms: Vec<PatchSymmetry> = (0..idx.len())
+            .map(|k| PatchSymmetry::new(k as u8 % 4, k % 2 == 1))
+            .collect();
+        let augmented = |p: &dyn PatchSource| {
+            make_augmented_batch(p, &idx, &syms, &anchors, max, LabelTies::First, &device)
+                .expect("batch")
+        };
+        for (name, of_shard, of_lean, of_full) in [
+            (
+                "plain",
+                make_batch(&shard, &targets, &idx, &device),
+                make_batch(&lean, &targets, &idx, &device),
+                make_batch(&full, &targets, &idx, &device),
+            ),
+            (
+                "augmented",
+                augmented(&shard),
+                augmented(&lean),
+                augmented(&full),
+            ),
+        ] {
+            let (a, b) = (values(&of_shard), values(&of_lean));
+            assert_eq!(values(&of_full), a, "{name}: every channel held");
+            for (k, (x, y)) in a.iter().zip(&b).enumerate() {
+                let c = (k / plane) % PATCH_CHANNELS;
+                if c < 3 {
+                    assert_eq!(*y, 0.0, "{name}: RGB not held reads 0");
+                } else {
+                    assert_eq!(x.to_bits(), y.to_bits(), "{name}: value {k}");
+                }
+            }
+            assert!(
+                a[..3 * plane].iter().any(|&v| v != 0.0),
+                "{name}: RGB in the shard"
+            );
+            let (l_shard, l_lean) = (loss(of_shard), loss(of_lean));
+            assert_eq!(
+                l_shard.to_bits(),
+                l_lean.to_bits(),
+                "{name}: {l_shard} vs {l_lean}"
+            );
+        }
     }
 
     /// A few optimiser steps must lower the loss and separate the two kinds of region.

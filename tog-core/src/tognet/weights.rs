@@ -260,7 +260,10 @@ impl TogNet {
                 origin: origin.to_string(),
                 reason: format!("`{CONFIG_KEY}` is not a TOGNet config: {e}"),
             })?;
-        config.validate()?;
+        config.validate().map_err(|e| Error::Checkpoint {
+            origin: origin.to_string(),
+            reason: format!("its `{CONFIG_KEY}` cannot be built: {e}"),
+        })?;
         let device = Device::flex();
         let mut model = TogNetModel::new(&config, &device)?;
         let expected = parse_header(&save_bytes(&model, &config)?, "the network")?;
@@ -793,6 +796,17 @@ mod tests {
             ("I64".into(), vec![], vec![0; 8]),
         );
         TogNet::from_safetensors(&join(&meta, &counters), "x").expect("num_batches_tracked");
+
+        // metadata asking for a network of terabytes is refused before anything is built
+        let mut huge = meta.clone();
+        let mut config: serde_json::Value =
+            serde_json::from_str(&huge[CONFIG_KEY]).expect("config JSON");
+        config["width"] = serde_json::json!(1_000_000);
+        huge.insert(CONFIG_KEY.into(), config.to_string());
+        let err = TogNet::from_safetensors(&join(&huge, &entries), "big.safetensors")
+            .expect_err("huge width");
+        assert!(matches!(err, Error::Checkpoint { .. }), "{err}");
+        assert!(err.to_string().contains("at most 256"), "{err}");
 
         let mut no_config = meta.clone();
         no_config.remove(CONFIG_KEY);

@@ -100,6 +100,13 @@ impl GraspDetector for RandomDetector {
     }
 
     fn detect(&self, frame: &RgbdFrame, target: &Target) -> Result<GraspSet> {
+        let j = self.jitter;
+        if !(j.is_finite() && j >= 0.0) {
+            return Err(Error::invalid_argument(
+                "random detector",
+                format!("jitter must be finite and >= 0 m (0 keeps the observed points), got {j}"),
+            ));
+        }
         target.validate_for(frame)?;
         let cloud = PointCloud::from_frame_masked(frame, &target.mask)?;
         let pts = cloud.points();
@@ -107,7 +114,6 @@ impl GraspDetector for RandomDetector {
         let mut out = GraspSet::new();
         for _ in 0..self.count {
             let p = pts[rng.random_range(0..pts.len())];
-            let j = self.jitter;
             let t = p + Vector3::new(
                 rng.random_range(-j..=j),
                 rng.random_range(-j..=j),
@@ -215,5 +221,36 @@ impl<D: GraspDetector> GraspDetector for SceneMasked<D> {
             })
             .collect::<Vec<_>>()
             .into())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tog_core::{CameraIntrinsics, DepthImage, RgbImage};
+
+    #[test]
+    fn a_bad_jitter_is_an_error() {
+        let (w, h) = (8, 6);
+        let k = CameraIntrinsics::new(100.0, 100.0, 4.0, 3.0, w, h).expect("valid intrinsics");
+        let frame = RgbdFrame::new(
+            RgbImage::filled(w, h, [120, 120, 120]).expect("sizes agree"),
+            DepthImage::new(w, h, vec![0.5; (w * h) as usize]).expect("sizes agree"),
+            k,
+        )
+        .expect("sizes agree");
+        let target = Target::new(Mask::from_fn(w, h, |_, _| true), Vec::new());
+        let ok = RandomDetector::default()
+            .detect(&frame, &target)
+            .expect("valid jitter");
+        assert_eq!(ok.len(), 50);
+        for jitter in [-0.01, f64::NAN, f64::INFINITY] {
+            let d = RandomDetector {
+                jitter,
+                ..RandomDetector::default()
+            };
+            let err = d.detect(&frame, &target).expect_err("bad jitter");
+            assert!(err.to_string().contains("jitter"), "{jitter}: {err}");
+        }
     }
 }

@@ -81,6 +81,59 @@ impl Default for EvalParams {
     }
 }
 
+/// The finest voxel size the evaluation takes, metres: the table alone has
+/// `(1 / voxel)² · (0.05 / voxel)` points (50 million, 1.2 GB, at 1 mm; 94 thousand at
+/// graspnetAPI's 8 mm).
+pub const MIN_EVAL_VOXEL: f64 = 0.001;
+
+impl EvalParams {
+    /// Checks the parameters: `max_width` finite and > 0; `nms_translation`,
+    /// `nms_rotation_deg` and `outlier` finite and >= 0; `voxel_size` finite and >=
+    /// [`MIN_EVAL_VOXEL`]; the gripper ([`EvalGripper::validate`]).
+    pub fn validate(&self) -> Result<()> {
+        let w = self.max_width;
+        if !(w.is_finite() && w > 0.0) {
+            return Err(Error::invalid_argument(
+                "eval params",
+                format!(
+                    "max_width must be finite and > 0 m (widths are clipped to [0, max_width]; \
+                     graspnetAPI uses 0.1), got {w}"
+                ),
+            ));
+        }
+        let non_negative = [
+            ("nms_translation", self.nms_translation),
+            ("nms_rotation_deg", self.nms_rotation_deg),
+            ("outlier", self.outlier),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::invalid_argument(
+                    "eval params",
+                    format!("{name} must be finite and >= 0, got {v}"),
+                ));
+            }
+        }
+        check_voxel("voxel_size", self.voxel_size)?;
+        self.gripper.validate()
+    }
+}
+
+/// `Err` naming `name` unless `voxel` is finite and at least [`MIN_EVAL_VOXEL`].
+fn check_voxel(name: &'static str, voxel: f64) -> Result<()> {
+    if voxel.is_finite() && voxel >= MIN_EVAL_VOXEL {
+        Ok(())
+    } else {
+        Err(Error::invalid_argument(
+            name,
+            format!(
+                "{name} must be finite and >= {MIN_EVAL_VOXEL} m (graspnetAPI uses 0.008), got \
+                 {voxel}"
+            ),
+        ))
+    }
+}
+
 /// An object model as the evaluation sees it: its voxel-sampled vertices and its SDF.
 #[derive(Clone, Debug)]
 pub struct EvalModel {
@@ -93,8 +146,10 @@ pub struct EvalModel {
 }
 
 impl EvalModel {
-    /// Reads `models/%03d/{nontextured.ply, textured.sdf}` under `root`.
+    /// Reads `models/%03d/{nontextured.ply, textured.sdf}` under `root`; `voxel_size`
+    /// must be finite and >= [`MIN_EVAL_VOXEL`].
     pub fn load(root: &Path, obj_id: u32, voxel_size: f64) -> Result<Self> {
+        check_voxel("voxel_size", voxel_size)?;
         let dir = root.join("models").join(format!("{obj_id:03}"));
         let ply = dir.join("nontextured.ply");
         let raw = read_ply_points(&ply)?;
@@ -160,8 +215,10 @@ fn transform(m: &Matrix4<f64>, p: &Point3<f64>) -> Point3<f64> {
 }
 
 /// graspnetAPI's `create_table_points(1.0, 1.0, 0.05, dx=-0.5, dy=-0.5, dz=-0.05,
-/// grid_size)`: the table slab below z = 0 in the table frame.
-pub fn table_points(grid: f64) -> Vec<Point3<f64>> {
+/// grid_size)`: the table slab below z = 0 in the table frame. `grid` must be finite and
+/// >= [`MIN_EVAL_VOXEL`].
+pub fn table_points(grid: f64) -> Result<Vec<Point3<f64>>> {
+    check_voxel("grid", grid)?;
     let linspace = |l: f64| -> Vec<f64> {
         let n = (l / grid) as usize;
         let step = l / (n.max(2) - 1) as f64;
@@ -178,18 +235,20 @@ pub fn table_points(grid: f64) -> Vec<Point3<f64>> {
             }
         }
     }
-    out
+    Ok(out)
 }
 
 impl EvalView {
     /// The view `ann` of `scene`: poses from `annotations/%04d.xml`, table from
-    /// `cam0_wrt_table · camera_poses[ann]`.
+    /// `cam0_wrt_table · camera_poses[ann]`. `Err` for params that fail
+    /// [`EvalParams::validate`].
     pub fn new(
         scene: &GraspNetScene,
         ann: usize,
         cache: &mut ModelCache,
         params: &EvalParams,
     ) -> Result<Self> {
+        params.validate()?;
         let objects = scene.annotation(ann)?;
         let mut models = Vec::with_capacity(objects.len());
         let mut poses = Vec::with_capacity(objects.len());
@@ -211,7 +270,7 @@ impl EvalView {
                 ),
             )
         })?;
-        let table = table_points(params.voxel_size)
+        let table = table_points(params.voxel_size)?
             .iter()
             .map(|p| transform(&from_table, p))
             .collect();
@@ -317,9 +376,9 @@ impl EvalView {
 
     /// Steps 1–3: clipped, NMS'd grasps split by assigned object, each list best first
     /// and cut to `per_object`.
-    fn per_object(&self, grasps: &GraspSet, params: &EvalParams) -> Vec<Vec<Grasp>> {
+    fn per_object(&self, grasps: &GraspSet, params: &EvalParams) -> Result<Vec<Vec<Grasp>>> {
         let mut set = grasps.clone();
-        set.clip_widths(0.0, params.max_width);
+        set.clip_widths(0.0, params.max_width)?;
         let set = set.nms(&NmsParams {
             translation: params.nms_translation,
             rotation: params.nms_rotation_deg.to_radians(),
@@ -334,7 +393,7 @@ impl EvalView {
             l.sort_by(|a, b| b.score.total_cmp(&a.score));
             l.truncate(params.per_object);
         }
-        lists
+        Ok(lists)
     }
 }
 
@@ -350,28 +409,42 @@ pub struct ObjectResult {
 }
 
 /// graspnetAPI's `eval_grasp` on one view: per object (annotation order) the grasps that
-/// enter the scene-level AP and their qualities.
+/// enter the scene-level AP and their qualities. No grasps is an outcome (empty results);
+/// `Err` for a view without objects or params that fail [`EvalParams::validate`].
 #[tracing::instrument(name = "eval_view", skip_all, fields(grasps = grasps.len()))]
-pub fn eval_view(view: &EvalView, grasps: &GraspSet, params: &EvalParams) -> Vec<ObjectResult> {
-    let lists = view.per_object(grasps, params);
+pub fn eval_view(
+    view: &EvalView,
+    grasps: &GraspSet,
+    params: &EvalParams,
+) -> Result<Vec<ObjectResult>> {
+    params.validate()?;
+    if view.models.is_empty() {
+        return Err(Error::invalid_argument(
+            "view",
+            "the view holds no objects (its annotation lists none), so no grasp can be \
+             assigned to one; evaluate views that show at least one model",
+        ));
+    }
+    let lists = view.per_object(grasps, params)?;
     let mut scores: Vec<f64> = lists.iter().flatten().map(|g| g.score).collect();
     if scores.is_empty() {
-        return vec![ObjectResult::default(); lists.len()];
+        return Ok(vec![ObjectResult::default(); lists.len()]);
     }
     scores.sort_by(|a, b| b.total_cmp(a));
     let min_score = scores[params.scene_top_k.saturating_sub(1).min(scores.len() - 1)];
-    lists
+    Ok(lists
         .iter()
         .enumerate()
         .map(|(i, l)| {
             let kept: Vec<Grasp> = l.iter().filter(|g| g.score >= min_score).copied().collect();
             view.score(i, &kept, params)
         })
-        .collect()
+        .collect())
 }
 
 /// The target-oriented evaluation of one view: the best `target_top_k` grasps assigned to
-/// object `target` and their qualities.
+/// object `target` and their qualities. `Err` for a target the view does not hold or
+/// params that fail [`EvalParams::validate`].
 #[tracing::instrument(name = "eval_target", skip_all, fields(grasps = grasps.len(), target))]
 pub fn eval_target(
     view: &EvalView,
@@ -379,6 +452,7 @@ pub fn eval_target(
     target: u32,
     params: &EvalParams,
 ) -> Result<ObjectResult> {
+    params.validate()?;
     let idx = view
         .models
         .iter()
@@ -392,7 +466,7 @@ pub fn eval_target(
                 ),
             )
         })?;
-    let mut lists = view.per_object(grasps, params);
+    let mut lists = view.per_object(grasps, params)?;
     let mut list = std::mem::take(&mut lists[idx]);
     list.truncate(params.target_top_k);
     Ok(view.score(idx, &list, params))
@@ -523,11 +597,67 @@ mod tests {
 
     #[test]
     fn table_matches_graspnetapi_shape() {
-        let t = table_points(0.008);
+        let t = table_points(0.008).expect("valid grid");
         // linspace(0, 1, 125) × linspace(0, 1, 125) × linspace(0, 0.05, 6)
         assert_eq!(t.len(), 125 * 125 * 6);
         let zmin = t.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
         let zmax = t.iter().map(|p| p.z).fold(f64::NEG_INFINITY, f64::max);
         assert_eq!((zmin, zmax), (-0.05, 0.0));
+    }
+
+    /// A view without objects or files: enough to reach the checks.
+    fn empty_view() -> EvalView {
+        EvalView {
+            models: Vec::new(),
+            poses: Vec::new(),
+            posed: Vec::new(),
+            table: Vec::new(),
+        }
+    }
+
+    fn one_grasp() -> GraspSet {
+        let mut set = GraspSet::new();
+        set.push(Grasp::from_pose(
+            &nalgebra::Isometry3::identity(),
+            0.05,
+            0.02,
+            0.9,
+        ));
+        set
+    }
+
+    #[test]
+    fn bad_eval_params_are_named() {
+        assert!(EvalParams::default().validate().is_ok());
+        for voxel_size in [0.0, 1e-9, -0.008, f64::NAN] {
+            let p = EvalParams {
+                voxel_size,
+                ..EvalParams::default()
+            };
+            let err = p.validate().expect_err("bad voxel size");
+            assert!(
+                err.to_string().contains("voxel_size"),
+                "{voxel_size}: {err}"
+            );
+        }
+        let err = table_points(0.0).expect_err("zero grid");
+        assert!(err.to_string().contains("grid"), "{err}");
+        for max_width in [-0.1, 0.0, f64::NAN] {
+            let p = EvalParams {
+                max_width,
+                ..EvalParams::default()
+            };
+            let err = eval_target(&empty_view(), &one_grasp(), 0, &p).expect_err("bad width");
+            assert!(err.to_string().contains("max_width"), "{max_width}: {err}");
+            let err = eval_view(&empty_view(), &one_grasp(), &p).expect_err("bad width");
+            assert!(err.to_string().contains("max_width"), "{max_width}: {err}");
+        }
+    }
+
+    #[test]
+    fn a_view_without_objects_is_an_error() {
+        let err =
+            eval_view(&empty_view(), &one_grasp(), &EvalParams::default()).expect_err("no objects");
+        assert!(err.to_string().contains("view"), "{err}");
     }
 }
