@@ -118,7 +118,7 @@ pub fn decode(
     score: f64,
     max_offset: f64,
 ) -> Option<Grasp> {
-    if local.gamma.abs() >= MAX_GAMMA || !(max_offset >= 0.0) {
+    if local.gamma.abs() >= MAX_GAMMA || max_offset.is_nan() || max_offset < 0.0 {
         return None;
     }
     let offset = local.offset.map(|v| v.clamp(-max_offset, max_offset));
