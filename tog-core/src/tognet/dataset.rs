@@ -1004,27 +1004,31 @@ pub(crate) mod tests {
         assert!(t.anchor_soft.iter().all(|&v| v == 0.0));
     }
 
-    #[test]
-    fn shard_round_trip_and_corrupt_files() {
-        let dir = tempfile::tempdir().expect("dir");
-        let params = RegionParams {
+    /// A shard of `n` 4 × 4 patches whose value `i` (of the `[N, 6, 4, 4]` array) is
+    /// `rgb(i)` in the RGB planes and `xyz(i)` in the others; no labels or centres yet.
+    fn four_pixel_shard(
+        n: usize,
+        rgb: impl Fn(usize) -> f32,
+        xyz: impl Fn(usize) -> f32,
+    ) -> RegionShard {
+        let mut shard = RegionShard::new(RegionParams {
             patch: PatchParams {
                 size: 4,
                 ..PatchParams::default()
             },
             ..RegionParams::default()
-        };
-        let mut shard = RegionShard::new(params);
-        let n = 2;
+        });
         shard.data = (0..n * PATCH_CHANNELS * 16)
-            .map(|i| {
-                if i % 96 < 48 {
-                    (i % 256) as f32 / 255.0
-                } else {
-                    i as f32 * 0.01
-                }
-            })
+            .map(|i| if i % 96 < 48 { rgb(i) } else { xyz(i) })
             .collect();
+        shard
+    }
+
+    #[test]
+    fn shard_round_trip_and_corrupt_files() {
+        let dir = tempfile::tempdir().expect("dir");
+        let n = 2;
+        let mut shard = four_pixel_shard(n, |i| (i % 256) as f32 / 255.0, |i| i as f32 * 0.01);
         shard.valid = (0..n * 16).map(|i| i % 3 == 0).collect();
         shard.centers = vec![Point3::new(0.1, 0.2, 0.5), Point3::new(-0.1, 0.0, 0.6)];
         shard.source = vec![(7, 0), (7, 3)];
@@ -1049,29 +1053,18 @@ pub(crate) mod tests {
         assert!(err.to_string().contains("s.npz"), "{err}");
     }
 
-    /// [`TrainingPatches`] hold only the channels asked for, in 60 / 48 / 16 of a
-    /// [`RegionShard`]'s 100 bytes a pixel, and give the shard's values bit for bit.
+    /// [`TrainingPatches`] hold only the channels asked for, in 15, 12, 7 or 4 bytes a
+    /// pixel against a [`RegionShard`]'s 25, and give the shard's values bit for bit.
     #[test]
     fn training_patches_hold_the_channels_asked_for_and_give_the_shards_values() {
         let dir = tempfile::tempdir().expect("dir");
-        let params = RegionParams {
-            patch: PatchParams {
-                size: 4,
-                ..PatchParams::default()
-            },
-            ..RegionParams::default()
-        };
-        let mut shard = RegionShard::new(params);
         let n = 3;
-        shard.data = (0..n * PATCH_CHANNELS * 16)
-            .map(|i| {
-                if i % 96 < 48 {
-                    ((i * 5) % 256) as f32 / 255.0 + 0.001
-                } else {
-                    (i as f32 * 0.37).sin()
-                }
-            })
-            .collect();
+        // RGB off the 1/255 grid, which the file rounds to bytes
+        let mut shard = four_pixel_shard(
+            n,
+            |i| ((i * 5) % 256) as f32 / 255.0 + 0.001,
+            |i| (i as f32 * 0.37).sin(),
+        );
         shard.valid = vec![true; n * 16];
         shard.centers = vec![Point3::new(0.0, 0.0, 0.5); n];
         shard.source = vec![(4, 0), (4, 1), (4, 2)];

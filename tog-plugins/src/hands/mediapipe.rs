@@ -145,6 +145,9 @@ impl Default for MediaPipeConfig {
     }
 }
 
+/// The largest [`MediaPipeConfig::palm_tiles`].
+pub const MAX_PALM_TILES: u32 = 8;
+
 impl MediaPipeConfig {
     /// For a camera looking at a table from a robot (hands small in the image): palm
     /// detection also on a 2 × 2 grid of tiles and one refinement pass of the landmarks
@@ -176,6 +179,14 @@ impl MediaPipeConfig {
         }
         if self.max_hands == 0 {
             return Err(bad("`max_hands` is 0; it must be at least 1".to_string()));
+        }
+        // each tile is a pass of the palm model: past 8 × 8 a tile is smaller than the
+        // model's 192² input on any camera image
+        if self.palm_tiles > MAX_PALM_TILES {
+            return Err(bad(format!(
+                "`palm_tiles` is {}; it must be at most {MAX_PALM_TILES} (an n × n grid)",
+                self.palm_tiles
+            )));
         }
         Ok(())
     }
@@ -944,6 +955,12 @@ mod tests {
             ..MediaPipeConfig::default()
         };
         assert!(matches!(zero.validate(), Err(Error::Config { .. })));
+        let tiles = MediaPipeConfig {
+            palm_tiles: 100_000,
+            ..MediaPipeConfig::default()
+        };
+        let err = tiles.validate().expect_err("10^10 tiles");
+        assert!(err.to_string().contains("palm_tiles"), "{err}");
         let dir = MediaPipeConfig {
             model_dir: Some("/x".into()),
             ..MediaPipeConfig::default()
