@@ -159,6 +159,9 @@ fn main() -> Result<()> {
     let dataset = GraspNetDataset::open(&args.data)
         .with_context(|| format!("cannot open the dataset {}", args.data.display()))?;
     let present = dataset.scene_ids()?;
+    if args.max_scenes == Some(0) {
+        bail!("--max-scenes is 0: evaluate at least one scene a split, or leave it out for all");
+    }
     let mut work: Vec<(SceneSplit, u32)> = Vec::new();
     for &split in &splits {
         let ids: Vec<u32> = present

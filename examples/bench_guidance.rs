@@ -41,7 +41,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use clap::Parser;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -418,6 +418,17 @@ fn draw_rates(rows: &[(String, &Tally)], path: &Path) -> Result<()> {
 fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
+    if args.scenes == 0 {
+        bail!("--scenes is 0: the benchmark needs at least one scene");
+    }
+    for (name, v) in [
+        ("--click-noise-px", args.click_noise_px),
+        ("--landmark-sigma-px", args.landmark_sigma_px),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            bail!("{name} must be finite and >= 0 pixels (0: no noise), got {v}");
+        }
+    }
     let intrinsics = CameraIntrinsics::d435_640x480();
     let scene_params = SceneParams {
         min_objects: 4,

@@ -307,6 +307,9 @@ fn chart(rows: &[Row], path: &std::path::Path) -> Result<()> {
 fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
+    if args.targets == 0 {
+        bail!("--targets is 0: the benchmark needs at least one target");
+    }
     let robot = RobotModel::ur5e_2f85();
     let config = IkConfig {
         dt: args.dt,

@@ -852,6 +852,9 @@ fn main() -> Result<()> {
         "scene" => (CameraIntrinsics::d435_640x480(), None),
         other => bail!("--camera must be wrist or scene, not {other:?}"),
     };
+    if args.scenes == 0 {
+        bail!("--scenes is 0: the benchmark needs at least one scene (the paper's has 50)");
+    }
     let scenes: Vec<usize> = (0..args.scenes)
         .filter(|k| *k as u32 % args.shard.1 == args.shard.0)
         .collect();

@@ -129,6 +129,33 @@ struct Args {
     json: bool,
 }
 
+impl Args {
+    /// The numeric options' ranges, before any shard is read.
+    fn check(&self) -> Result<()> {
+        if self.batch == 0 || self.epochs == 0 || self.steps == Some(0) || self.val_views == 0 {
+            bail!("--batch, --epochs, --steps and --val-views must be at least 1");
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            bail!(
+                "--lr must be a positive learning rate (the default is 2e-3), got {}",
+                self.lr
+            );
+        }
+        if !(self.weight_decay.is_finite() && self.weight_decay >= 0.0) {
+            bail!(
+                "--weight-decay must be finite and >= 0, got {}",
+                self.weight_decay
+            );
+        }
+        if let Some(m) = self.minutes
+            && !(m.is_finite() && m > 0.0)
+        {
+            bail!("--minutes must be a positive number of minutes, got {m}");
+        }
+        Ok(())
+    }
+}
+
 /// `--augment`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -257,6 +284,7 @@ fn main() -> Result<()> {
     let Some(out) = args.out.clone().filter(|_| !args.data.is_empty()) else {
         bail!("--data and --out are needed to train");
     };
+    args.check()?;
     let ckpt = out.with_extension("ckpt");
     let csv_path = out.with_extension("loss.csv");
     let png_path = out.with_extension("loss.png");
