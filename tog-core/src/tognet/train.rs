@@ -132,9 +132,10 @@ pub struct Batch {
     pub labelled: usize,
 }
 
-/// Assembles patches `idx` of `patches` (a [`RegionShard`](super::dataset::RegionShard) or the leaner
-/// [`TrainingPatches`](super::dataset::TrainingPatches)) and their `targets` into a
-/// batch on `device`.
+/// Assembles patches `idx` of `patches` (a
+/// [`RegionShard`](super::dataset::RegionShard) or the leaner
+/// [`TrainingPatches`](super::dataset::TrainingPatches)) and their `targets` into a batch
+/// on `device`.
 ///
 /// # Panics
 /// When an index in `idx` is out of range of `patches` or `targets`.
