@@ -154,10 +154,19 @@ pub const MIN_SURFACE_SPACING: f64 = 1e-4;
 pub fn surface_points(shape: &ObjectShape, spacing: f64, seed: u64) -> Result<Vec<Point3<f64>>> {
     check_spacing("spacing", spacing)?;
     shape.validate()?;
-    Ok(surface_samples(shape, spacing, seed, 8.0)
+    Ok(checked_surface_points(shape, spacing, seed))
+}
+
+/// [`surface_points`] of a shape and spacing the caller has checked.
+pub(crate) fn checked_surface_points(
+    shape: &ObjectShape,
+    spacing: f64,
+    seed: u64,
+) -> Vec<Point3<f64>> {
+    surface_samples(shape, spacing, seed, 8.0)
         .into_iter()
         .map(|(_, p, _)| p)
-        .collect())
+        .collect()
 }
 
 /// `Err` naming `name` unless `spacing` is finite and at least [`MIN_SURFACE_SPACING`].

@@ -23,7 +23,7 @@ use tog_core::io::graspnet::{
 use tog_core::voxel::SpatialHash;
 use tog_core::{Error, Result};
 
-use crate::annotate::{MIN_SURFACE_SPACING, angle_of, check_spacing, surface_points};
+use crate::annotate::{angle_of, check_spacing, checked_surface_points};
 use crate::scene::TabletopScene;
 
 /// graspnetAPI's evaluation gripper.
@@ -62,7 +62,7 @@ pub const LABEL_MARGIN: f64 = 0.002;
 
 impl EvalGripper {
     /// Checks the sizes: `height` finite and > 0, `depth_base` and `finger_width` finite
-    /// and >= 0, `voxel_size` finite and >= [`MIN_SURFACE_SPACING`], all metres.
+    /// and >= 0, `voxel_size` finite and >= [`MIN_SURFACE_SPACING`](crate::annotate::MIN_SURFACE_SPACING), all metres.
     pub fn validate(&self) -> Result<()> {
         let checks = [
             ("height", self.height, false),
@@ -78,17 +78,7 @@ impl EvalGripper {
                 ));
             }
         }
-        let v = self.voxel_size;
-        if !(v.is_finite() && v >= MIN_SURFACE_SPACING) {
-            return Err(Error::invalid_argument(
-                "eval gripper",
-                format!(
-                    "voxel_size must be finite and >= {MIN_SURFACE_SPACING} m (the obstacle \
-                     clouds are sampled every voxel_size; graspnetAPI uses 0.008), got {v}"
-                ),
-            ));
-        }
-        Ok(())
+        check_spacing("voxel_size", self.voxel_size)
     }
 
     /// The same gripper grown by `m`: fingers and palm `m` thicker outwards, `2m` higher.
@@ -166,21 +156,22 @@ impl EvalGripper {
 
 /// The obstacle cloud of a scene in the table frame: each object's surface every
 /// `voxel_size`, with the index of the object each point belongs to. `Err` when
-/// `voxel_size` is not finite or below [`MIN_SURFACE_SPACING`], or a shape is bad
+/// `voxel_size` is not finite or below [`MIN_SURFACE_SPACING`](crate::annotate::MIN_SURFACE_SPACING), or a shape is bad
 /// ([`TabletopScene::validate`]).
 pub fn scene_cloud(scene: &TabletopScene, voxel_size: f64) -> Result<Vec<(Point3<f64>, usize)>> {
     check_spacing("voxel_size", voxel_size)?;
     scene.validate()?;
-    let mut cloud = Vec::new();
-    for (i, o) in scene.objects.iter().enumerate() {
-        let seed = u64::from(o.model.unwrap_or(o.id));
-        cloud.extend(
-            surface_points(&o.shape, voxel_size, seed)?
+    Ok(scene
+        .objects
+        .iter()
+        .enumerate()
+        .flat_map(|(i, o)| {
+            let seed = u64::from(o.model.unwrap_or(o.id));
+            checked_surface_points(&o.shape, voxel_size, seed)
                 .into_iter()
-                .map(|p| (o.pose * p, i)),
-        );
-    }
-    Ok(cloud)
+                .map(move |p| (o.pose * p, i))
+        })
+        .collect())
 }
 
 /// Collision labels of every object of `scene` (object order), given each object's grasp

@@ -34,7 +34,7 @@ pub const SDF_PADDING: f64 = 0.015;
 /// inputs. `Err` (before anything is written) when the shape fails
 /// [`ObjectShape::validate`].
 pub fn write_model_files(dir: &Path, shape: &ObjectShape, seed: u64) -> Result<()> {
-    shape.validate()?;
+    // both validate the shape, before anything is written
     let ply = ply_bytes(shape, seed)?;
     let sdf = sdf_text(shape)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;

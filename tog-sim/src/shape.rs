@@ -282,12 +282,7 @@ fn hull_problem(h: &ConvexHull) -> Option<String> {
             "convex hull face {f:?} in `faces` indexes past its {n} vertices"
         ));
     }
-    let pts: Vec<_> = h
-        .vertices
-        .iter()
-        .map(|v| to_parry_vector(&Vector3::from(*v)))
-        .collect();
-    if SharedShape::convex_hull(&pts).is_none() {
+    if convex_shape(h).is_none() {
         return Some(
             "convex hull `vertices` span no volume (they are coplanar or repeated); build \
              it with ConvexHull::of"
@@ -327,19 +322,21 @@ fn piece_shape(g: &PieceGeometry) -> (Isometry3<f64>, SharedShape) {
                 )),
             ),
         },
-        PieceGeometry::Convex(h) => {
-            let pts: Vec<_> = h
-                .vertices
-                .iter()
-                .map(|v| to_parry_vector(&Vector3::from(*v)))
-                .collect();
-            (
-                id,
-                SharedShape::convex_hull(&pts)
-                    .expect("ObjectShape::validate at the entry points checked the hull"),
-            )
-        }
+        PieceGeometry::Convex(h) => (
+            id,
+            convex_shape(h).expect("ObjectShape::validate at the entry points checked the hull"),
+        ),
     }
+}
+
+/// The parry hull of `h`'s vertices; `None` when they span no volume.
+fn convex_shape(h: &ConvexHull) -> Option<SharedShape> {
+    let pts: Vec<_> = h
+        .vertices
+        .iter()
+        .map(|v| to_parry_vector(&Vector3::from(*v)))
+        .collect();
+    SharedShape::convex_hull(&pts)
 }
 
 /// Tessellation of a piece: 48 segments around, 24 rings for balls.
