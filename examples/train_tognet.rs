@@ -16,7 +16,9 @@
 //! - `--data A B ...` trains on the shards of several folders together (e.g. the region
 //!   shards of two make_dataset seeds); the `--val-scenes` ids are left out of each;
 //! - `--label-ties first|deepest` picks which of a cell's equally scored labels its
-//!   position target takes (tog-core's README).
+//!   position target takes (tog-core's README);
+//! - `--shards-in-memory N` trains on sets larger than memory: `N` shards at a time,
+//!   the next `N` read meanwhile (`tog_core::tognet::stream`).
 
 use std::collections::BTreeSet;
 use std::io::Write;
@@ -34,13 +36,14 @@ use tog::core::burn::optim::{AdamWConfig, GradientsParams};
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
 use tog::core::tognet::augment::PatchSymmetry;
 use tog::core::tognet::dataset::{HeadTargets, LabelTies, PatchChannels, TrainingPatches};
+use tog::core::tognet::stream::ShardStream;
 use tog::core::tognet::train::{
     LOSS_TERMS, LossWeights, load_checkpoint, losses, make_augmented_batch, make_batch,
-    refine_anchors, save_checkpoint,
+    save_checkpoint,
 };
 use tog::core::tognet::{
-    StemKind, TogNet, TogNetConfig, TogNetDetector, TogNetDetectorConfig, TogNetModel,
-    device_from_name,
+    OrientationAnchors, StemKind, TogNet, TogNetConfig, TogNetDetector, TogNetDetectorConfig,
+    TogNetModel, device_from_name,
 };
 use tog::core::{GraspDetector, Target};
 use tog::sim::eval::{ApAccumulator, EvalParams, EvalView, ModelCache};
@@ -108,6 +111,13 @@ struct Args {
     /// `all` (the eight quarter turns and mirrors). Not in the paper.
     #[arg(long, default_value = "none")]
     augment: Augment,
+    /// Hold this many shards (scenes) in memory at a time instead of the whole set, for
+    /// sets larger than memory (`tog_core::tognet::stream`): every epoch visits the shards
+    /// in an order drawn from the seed, shuffles `N` of them together into batches and
+    /// reads the next `N` meanwhile, so about `2 N` shards are held. 0, the default,
+    /// holds the whole set and shuffles it as one (how the shipped weights were trained).
+    #[arg(long, default_value_t = 0)]
+    shards_in_memory: usize,
     /// Scenes held out of training (comma-separated ids); their shards are skipped.
     #[arg(long, value_delimiter = ',')]
     val_scenes: Vec<u32>,
@@ -209,13 +219,9 @@ fn scene_of(path: &Path) -> Option<u32> {
         .ok()
 }
 
-/// The `channels` of the shards of every folder in `dirs` (in that order, each sorted by
-/// name) outside the `held_out` scene ids, appended into one set.
-fn load_shards(
-    dirs: &[PathBuf],
-    held_out: &BTreeSet<u32>,
-    channels: PatchChannels,
-) -> Result<TrainingPatches> {
+/// The shard files of every folder in `dirs` (in that order, each sorted by name) outside
+/// the `held_out` scene ids.
+fn shard_paths(dirs: &[PathBuf], held_out: &BTreeSet<u32>) -> Result<Vec<PathBuf>> {
     let mut paths: Vec<PathBuf> = Vec::new();
     for dir in dirs {
         let mut here: Vec<PathBuf> = std::fs::read_dir(dir)
@@ -233,9 +239,14 @@ fn load_shards(
         here.sort();
         paths.append(&mut here);
     }
+    Ok(paths)
+}
+
+/// The `channels` of the shards at `paths`, appended into one set.
+fn load_shards(paths: &[PathBuf], channels: PatchChannels) -> Result<TrainingPatches> {
     let bar = common::progress(paths.len() as u64, "shards")?;
     let mut all = TrainingPatches::default();
-    for p in &paths {
+    for p in paths {
         all.append(TrainingPatches::read(p, channels)?)
             .with_context(|| {
                 format!("cannot train on {} with the shards before it", p.display())
@@ -275,6 +286,156 @@ fn validate(net: &TogNet, root: &Path, scenes: &[u32], views: usize) -> Result<f
     Ok(acc.summary().ap)
 }
 
+/// Where the batches' patches come from, decided once per run.
+enum Patches {
+    /// The whole set in memory, one shuffle an epoch.
+    Memory(TrainingPatches, BatchTargets),
+    /// A few shards at a time (`--shards-in-memory`).
+    Stream(ShardStream),
+}
+
+/// The head targets of `patches` for the run: encoded once on `threads` threads, freeing
+/// the labels (~290 a patch, 64 bytes each), or per batch with `--augment`.
+fn batch_targets(
+    patches: &mut TrainingPatches,
+    augment: Augment,
+    config: &TogNetConfig,
+    ties: LabelTies,
+    threads: usize,
+) -> BatchTargets {
+    let Some(set) = augment.symmetries() else {
+        let labels = std::mem::take(&mut patches.labels);
+        let encode = |part: &[Vec<_>]| -> Vec<HeadTargets> {
+            part.iter()
+                .map(|l| HeadTargets::encode_with(l, &config.anchors, config.max_offset, ties))
+                .collect()
+        };
+        let part = labels.len().div_ceil(threads.max(1)).max(1);
+        let targets = std::thread::scope(|s| {
+            let parts: Vec<_> = labels
+                .chunks(part)
+                .map(|c| s.spawn(move || encode(c)))
+                .collect();
+            parts
+                .into_iter()
+                .flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
+        });
+        return BatchTargets::Fixed(targets);
+    };
+    BatchTargets::Augmented(set)
+}
+
+/// The schedule and the running figures of one run (the model and the optimiser stay
+/// with the caller, which applies each step's gradients).
+struct Trainer<'a> {
+    args: &'a Args,
+    config: &'a TogNetConfig,
+    device: &'a tog::core::burn::prelude::Device,
+    weights: LossWeights,
+    csv: std::fs::File,
+    step: usize,
+    samples: usize,
+    total_steps: usize,
+    budget_s: Option<f64>,
+    elapsed0: f64,
+    start: Instant,
+    /// This epoch's loss sums (total, then the terms), steps and start.
+    sums: [f64; 6],
+    count: usize,
+    epoch_start: Instant,
+}
+
+impl Trainer<'_> {
+    /// Seconds trained, over every sitting.
+    fn elapsed(&self) -> f64 {
+        self.elapsed0 + self.start.elapsed().as_secs_f64()
+    }
+
+    /// The learning rate and `model`'s gradients for one step on the patches `idx` of
+    /// `patches`; `None` once the budget is spent (nothing is done then).
+    fn step(
+        &mut self,
+        model: &TogNetModel,
+        epoch: usize,
+        patches: &TrainingPatches,
+        targets: &BatchTargets,
+        idx: &[usize],
+        bar: &indicatif::ProgressBar,
+    ) -> Result<Option<(f64, GradientsParams)>> {
+        let args = self.args;
+        let progress = match self.budget_s {
+            Some(t) => self.elapsed() / t,
+            None => self.step as f64 / self.total_steps.max(1) as f64,
+        };
+        if progress >= 1.0 {
+            return Ok(None);
+        }
+        let lr = 1e-6 + 0.5 * (args.lr - 1e-6) * (1.0 + (std::f64::consts::PI * progress).cos());
+        let batch = match targets {
+            BatchTargets::Augmented(set) => {
+                // the same draws whether or not the run was resumed
+                let mut srng = ChaCha8Rng::seed_from_u64(
+                    args.seed ^ (self.step as u64).wrapping_mul(0xa24b_aed4_963e_e407),
+                );
+                let syms: Vec<PatchSymmetry> = idx
+                    .iter()
+                    .map(|_| set[srng.random_range(0..set.len())])
+                    .collect();
+                make_augmented_batch(
+                    patches,
+                    idx,
+                    &syms,
+                    &self.config.anchors,
+                    self.config.max_offset,
+                    args.label_ties,
+                    self.device,
+                )?
+            }
+            BatchTargets::Fixed(targets) => make_batch(patches, targets, idx, self.device),
+        };
+        let out = model.forward(batch.patches.clone());
+        let l = losses(&out, &batch, &self.weights);
+        let total: f32 = l.total.clone().into_scalar();
+        if !total.is_finite() {
+            bail!("the loss became {total} at step {}; lower --lr", self.step);
+        }
+        let terms: Vec<f32> = l.terms.iter().map(|t| t.clone().into_scalar()).collect();
+        let grads = GradientsParams::from_grads(l.total.backward(), model);
+        self.step += 1;
+        self.samples += args.batch;
+        self.count += 1;
+        self.sums[0] += f64::from(total);
+        for (s, t) in self.sums[1..].iter_mut().zip(&terms) {
+            *s += f64::from(*t);
+        }
+        let rate = self.rate();
+        if self.step.is_multiple_of(10) {
+            writeln!(
+                self.csv,
+                "{},{epoch},{lr:.3e},{rate:.1},{total:.5},{},",
+                self.step,
+                terms
+                    .iter()
+                    .map(|t| format!("{t:.5}"))
+                    .collect::<Vec<_>>()
+                    .join(",")
+            )?;
+        }
+        bar.set_message(format!(
+            "epoch {epoch} loss {:.3} lr {lr:.1e} {rate:.1} samples/s",
+            self.sums[0] / self.count as f64
+        ));
+        bar.inc(1);
+        Ok(Some((lr, grads)))
+    }
+
+    /// Samples a second this epoch.
+    fn rate(&self) -> f64 {
+        (self.count * self.args.batch) as f64 / self.epoch_start.elapsed().as_secs_f64().max(1e-9)
+    }
+}
+
 fn main() -> Result<()> {
     common::init_tracing();
     let args = Args::parse();
@@ -297,30 +458,6 @@ fn main() -> Result<()> {
     } else {
         None
     };
-    // only the channels the network reads are held in memory
-    let channels = match &state {
-        Some(s) => PatchChannels {
-            rgb: s.config.use_rgb,
-            xy: s.config.use_xy,
-        },
-        None => PatchChannels {
-            rgb: !args.no_rgb,
-            xy: !args.no_xy,
-        },
-    };
-    let t = Instant::now();
-    let mut shard = load_shards(&args.data, &held_out, channels)?;
-    let n = shard.len();
-    tracing::info!(
-        patches = n,
-        ?channels,
-        patch_mib = shard.patch_bytes() as f64 / (1 << 20) as f64,
-        s = t.elapsed().as_secs_f64(),
-        "shards loaded"
-    );
-    if n < args.batch {
-        bail!("only {n} training patches for a batch of {}", args.batch);
-    }
     if let Some(s) = &state
         && s.label_ties != args.label_ties
     {
@@ -339,11 +476,86 @@ fn main() -> Result<()> {
             format!("{:?}", args.augment).to_lowercase()
         );
     }
+    // only the channels the network reads are held in memory
+    let channels = match &state {
+        Some(s) => PatchChannels {
+            rgb: s.config.use_rgb,
+            xy: s.config.use_xy,
+        },
+        None => PatchChannels {
+            rgb: !args.no_rgb,
+            xy: !args.no_xy,
+        },
+    };
+    let paths = shard_paths(&args.data, &held_out)?;
+    let t = Instant::now();
+    // the patches, the (γ, β) of every label (for the anchors) and the labelled patches
+    let (mut patches, gamma_beta, labelled) =
+        if args.shards_in_memory == 0 || args.shards_in_memory >= paths.len() {
+            let all = load_shards(&paths, channels)?;
+            let gb: Vec<(f64, f64)> = match &state {
+                Some(_) => Vec::new(),
+                None => all
+                    .labels
+                    .iter()
+                    .flatten()
+                    .map(|l| (l.grasp.gamma, l.grasp.beta))
+                    .collect(),
+            };
+            let labelled = all.labels.iter().filter(|l| !l.is_empty()).count();
+            (
+                Patches::Memory(all, BatchTargets::Augmented(&[])),
+                gb,
+                labelled,
+            )
+        } else {
+            let bar = common::progress(paths.len() as u64, "shards scanned")?;
+            let (mut gb, mut labelled) = (Vec::new(), 0);
+            let stream = ShardStream::open(
+                paths.clone(),
+                channels,
+                args.shards_in_memory,
+                |_, labels| {
+                    if state.is_none() {
+                        gb.extend(
+                            labels
+                                .iter()
+                                .flatten()
+                                .map(|l| (l.grasp.gamma, l.grasp.beta)),
+                        );
+                    }
+                    labelled += labels.iter().filter(|l| !l.is_empty()).count();
+                    bar.inc(1);
+                },
+            )?;
+            bar.finish_and_clear();
+            (Patches::Stream(stream), gb, labelled)
+        };
+    let (n, params) = match &patches {
+        Patches::Memory(all, _) => (all.len(), all.params),
+        Patches::Stream(stream) => (stream.len(), *stream.params()),
+    };
+    tracing::info!(
+        patches = n,
+        ?channels,
+        s = t.elapsed().as_secs_f64(),
+        shards_in_memory = args.shards_in_memory,
+        "shards {}",
+        if matches!(patches, Patches::Stream(_)) {
+            "scanned"
+        } else {
+            "loaded"
+        }
+    );
+    if n < args.batch {
+        bail!("only {n} training patches for a batch of {}", args.batch);
+    }
     let config = match &state {
         Some(s) => s.config.clone(),
         None => {
             let t = Instant::now();
-            let anchors = refine_anchors(shard.labels.iter().flatten(), 10);
+            let mut anchors = OrientationAnchors::default();
+            anchors.refine(&gamma_beta, 10);
             tracing::info!(?anchors, s = t.elapsed().as_secs_f64(), "anchors refined");
             TogNetConfig {
                 width: args.width,
@@ -355,44 +567,49 @@ fn main() -> Result<()> {
                 use_rgb: !args.no_rgb,
                 use_xy: !args.no_xy,
                 anchors,
-                patch: shard.params.patch,
-                max_offset: shard.params.radius,
+                patch: params.patch,
+                max_offset: params.radius,
                 ..TogNetConfig::default()
             }
         }
     };
-    // every label sets its θ bin, so a patch with labels has targets
-    let labelled = shard.labels.iter().filter(|l| !l.is_empty()).count();
-    let targets = match args.augment.symmetries() {
-        Some(set) => BatchTargets::Augmented(set),
-        None => {
-            // the batches read only the encoded targets: the labels (~290 a patch, 64
-            // bytes each) are freed once encoded
-            let labels = std::mem::take(&mut shard.labels);
-            BatchTargets::Fixed(
-                labels
-                    .iter()
-                    .map(|l| {
-                        HeadTargets::encode_with(
-                            l,
-                            &config.anchors,
-                            config.max_offset,
-                            args.label_ties,
-                        )
-                    })
-                    .collect(),
+    drop(gamma_beta);
+    let held = match &mut patches {
+        Patches::Memory(all, targets) => {
+            let t = Instant::now();
+            let threads = std::thread::available_parallelism().map_or(1, usize::from);
+            *targets = batch_targets(all, args.augment, &config, args.label_ties, threads);
+            tracing::info!(s = t.elapsed().as_secs_f64(), "head targets encoded");
+            format!(
+                "{:.0} MiB of patch values",
+                all.patch_bytes() as f64 / (1 << 20) as f64
+            )
+        }
+        Patches::Stream(stream) => {
+            let per_patch = (if channels.rgb { 3 } else { 0 }
+                + 4 * if channels.xy { 3 } else { 1 })
+                * params.patch.size
+                * params.patch.size;
+            let mut lens = stream.shard_lens().to_vec();
+            lens.sort_unstable_by(|a, b| b.cmp(a));
+            let most: usize = lens.iter().take(2 * args.shards_in_memory).sum();
+            format!(
+                "{} of {} shards at a time, at most {:.0} MiB of patch values with the group read \
+                 meanwhile",
+                args.shards_in_memory,
+                stream.shard_lens().len(),
+                (most * per_patch) as f64 / (1 << 20) as f64
             )
         }
     };
     eprintln!(
-        "{n} training patches ({labelled} with labels) from {}, {:.0} MiB of patch values \
-         ({} channels held); {:.3} GMAC/patch",
+        "{n} training patches ({labelled} with labels) from {}, {held} ({} channels held); \
+         {:.3} GMAC/patch",
         args.data
             .iter()
             .map(|d| d.display().to_string())
             .collect::<Vec<_>>()
             .join(" + "),
-        shard.patch_bytes() as f64 / (1 << 20) as f64,
         channels.count(),
         config.macs_per_patch() as f64 / 1e9
     );
@@ -411,11 +628,6 @@ fn main() -> Result<()> {
         eprintln!("resumed at epoch {epoch0}, step {step}");
     }
     eprintln!("{} parameters", model.num_params());
-    let steps_per_epoch = n / args.batch;
-    let total_steps = args.steps.unwrap_or(args.epochs * steps_per_epoch);
-    let budget_s = args.minutes.map(|m| m * 60.0);
-    let weights = LossWeights::default();
-
     let mut csv = std::fs::OpenOptions::new()
         .create(true)
         .append(args.resume)
@@ -430,7 +642,22 @@ fn main() -> Result<()> {
             LOSS_TERMS.join(",")
         )?;
     }
-    let start = Instant::now();
+    let mut tr = Trainer {
+        args: &args,
+        config: &config,
+        device: &device,
+        weights: LossWeights::default(),
+        csv,
+        step,
+        samples,
+        total_steps: args.steps.unwrap_or(args.epochs * (n / args.batch)),
+        budget_s: args.minutes.map(|m| m * 60.0),
+        elapsed0,
+        start: Instant::now(),
+        sums: [0.0; 6],
+        count: 0,
+        epoch_start: Instant::now(),
+    };
     let mut order: Vec<usize> = (0..n).collect();
     let mut done = false;
     let mut last_val = f64::NAN;
@@ -439,91 +666,78 @@ fn main() -> Result<()> {
         // the same permutation sequence whether or not the run was resumed
         let mut erng =
             ChaCha8Rng::seed_from_u64(args.seed ^ (epoch as u64).wrapping_mul(0x9e37_79b9));
-        order.shuffle(&mut erng);
-        let bar = common::progress(steps_per_epoch as u64, "batches")?;
-        let epoch_start = Instant::now();
-        let mut sums = [0.0f64; 6];
-        let mut count = 0usize;
-        for b in 0..steps_per_epoch {
-            let elapsed = elapsed0 + start.elapsed().as_secs_f64();
-            let progress = match budget_s {
-                Some(t) => elapsed / t,
-                None => step as f64 / total_steps.max(1) as f64,
-            };
-            if progress >= 1.0 {
-                done = true;
-                break;
-            }
-            let lr =
-                1e-6 + 0.5 * (args.lr - 1e-6) * (1.0 + (std::f64::consts::PI * progress).cos());
-            let idx = &order[b * args.batch..(b + 1) * args.batch];
-            let batch = match &targets {
-                BatchTargets::Augmented(set) => {
-                    // the same draws whether or not the run was resumed
-                    let mut srng = ChaCha8Rng::seed_from_u64(
-                        args.seed ^ (step as u64).wrapping_mul(0xa24b_aed4_963e_e407),
-                    );
-                    let syms: Vec<PatchSymmetry> = idx
-                        .iter()
-                        .map(|_| set[srng.random_range(0..set.len())])
-                        .collect();
-                    make_augmented_batch(
-                        &shard,
-                        idx,
-                        &syms,
-                        &config.anchors,
-                        config.max_offset,
-                        args.label_ties,
-                        &device,
-                    )?
+        tr.sums = [0.0; 6];
+        tr.count = 0;
+        tr.epoch_start = Instant::now();
+        match &patches {
+            Patches::Memory(all, targets) => {
+                order.shuffle(&mut erng);
+                let bar = common::progress((n / args.batch) as u64, "batches")?;
+                for idx in order.chunks_exact(args.batch) {
+                    let Some((lr, grads)) = tr.step(&model, epoch, all, targets, idx, &bar)? else {
+                        done = true;
+                        break;
+                    };
+                    model = optim.step(lr, model, grads);
                 }
-                BatchTargets::Fixed(targets) => make_batch(&shard, targets, idx, &device),
-            };
-            let out = model.forward(batch.patches.clone());
-            let l = losses(&out, &batch, &weights);
-            let total: f32 = l.total.clone().into_scalar();
-            if !total.is_finite() {
-                bail!("the loss became {total} at step {step}; lower --lr");
+                bar.finish_and_clear();
             }
-            let terms: Vec<f32> = l.terms.iter().map(|t| t.clone().into_scalar()).collect();
-            let grads = GradientsParams::from_grads(l.total.backward(), &model);
-            model = optim.step(lr, model, grads);
-            step += 1;
-            samples += args.batch;
-            count += 1;
-            sums[0] += f64::from(total);
-            for (s, t) in sums[1..].iter_mut().zip(&terms) {
-                *s += f64::from(*t);
+            Patches::Stream(stream) => {
+                let groups = stream.groups(&mut erng);
+                let steps: usize = groups
+                    .iter()
+                    .map(|g| stream.group_len(g) / args.batch)
+                    .sum();
+                if steps == 0 {
+                    bail!(
+                        "--shards-in-memory {}: no group of shards holds a batch of {} patches; \
+                         hold more shards or use a smaller --batch",
+                        args.shards_in_memory,
+                        args.batch
+                    );
+                }
+                let bar = common::progress(steps as u64, "batches")?;
+                // the next group is read, and its targets encoded, while one trains
+                let (augment, cfg, ties) = (args.augment, config.clone(), args.label_ties);
+                let groups = stream.prefetch_with(groups, move |mut group| {
+                    // one thread: the others train
+                    let targets = batch_targets(&mut group, augment, &cfg, ties, 1);
+                    Ok((group, targets))
+                });
+                let mut wait = Instant::now();
+                'groups: for prepared in groups {
+                    let (group, targets) = prepared?;
+                    tracing::debug!(
+                        patches = group.len(),
+                        waited_s = wait.elapsed().as_secs_f64(),
+                        "group of shards ready"
+                    );
+                    let mut idx: Vec<usize> = (0..group.len()).collect();
+                    idx.shuffle(&mut erng);
+                    for idx in idx.chunks_exact(args.batch) {
+                        let Some((lr, grads)) =
+                            tr.step(&model, epoch, &group, &targets, idx, &bar)?
+                        else {
+                            done = true;
+                            break 'groups;
+                        };
+                        model = optim.step(lr, model, grads);
+                    }
+                    wait = Instant::now();
+                }
+                bar.finish_and_clear();
             }
-            let rate = (count * args.batch) as f64 / epoch_start.elapsed().as_secs_f64();
-            if step % 10 == 0 {
-                writeln!(
-                    csv,
-                    "{step},{epoch},{lr:.3e},{rate:.1},{total:.5},{},",
-                    terms
-                        .iter()
-                        .map(|t| format!("{t:.5}"))
-                        .collect::<Vec<_>>()
-                        .join(",")
-                )?;
-            }
-            bar.set_message(format!(
-                "epoch {epoch} loss {:.3} lr {lr:.1e} {rate:.1} samples/s",
-                sums[0] / count as f64
-            ));
-            bar.inc(1);
         }
-        bar.finish_and_clear();
-        let rate = (count * args.batch) as f64 / epoch_start.elapsed().as_secs_f64().max(1e-9);
+        let rate = tr.rate();
         epoch_rates.push(rate);
         // checkpoint, export, validate
         save_checkpoint(&model, &optim, &ckpt)?;
         let st = State {
             config: config.clone(),
-            step,
+            step: tr.step,
             epoch: epoch + 1,
-            elapsed_s: elapsed0 + start.elapsed().as_secs_f64(),
-            samples,
+            elapsed_s: tr.elapsed(),
+            samples: tr.samples,
             seed: args.seed,
             label_ties: args.label_ties,
             augment: args.augment,
@@ -540,17 +754,17 @@ fn main() -> Result<()> {
                 s = t.elapsed().as_secs_f64(),
                 "validation"
             );
-            writeln!(csv, "{step},{epoch},,,,,,,,,{last_val:.3}")?;
+            writeln!(tr.csv, "{},{epoch},,,,,,,,,{last_val:.3}", tr.step)?;
         }
-        csv.flush()?;
+        tr.csv.flush()?;
         common::plot_loss_csv(&csv_path, &png_path)?;
         eprintln!(
             "epoch {epoch}: loss {:.4} ({}), {rate:.1} samples/s, val AP {}",
-            sums[0] / count.max(1) as f64,
+            tr.sums[0] / tr.count.max(1) as f64,
             LOSS_TERMS
                 .iter()
-                .zip(&sums[1..])
-                .map(|(n, s)| format!("{n} {:.4}", s / count.max(1) as f64))
+                .zip(&tr.sums[1..])
+                .map(|(n, s)| format!("{n} {:.4}", s / tr.count.max(1) as f64))
                 .collect::<Vec<_>>()
                 .join(", "),
             if last_val.is_nan() {
@@ -563,19 +777,22 @@ fn main() -> Result<()> {
             break;
         }
     }
-    let wall = elapsed0 + start.elapsed().as_secs_f64();
+    let wall = tr.elapsed();
     let summary = serde_json::json!({
         "patches": n,
-        "steps": step,
-        "samples": samples,
+        "steps": tr.step,
+        "samples": tr.samples,
         "wall_s": wall,
         "samples_per_s": epoch_rates,
         "val_ap": last_val,
         "label_ties": args.label_ties,
+        "shards_in_memory": args.shards_in_memory,
         "out": out,
     });
     eprintln!(
-        "trained {step} steps ({samples} samples) in {wall:.0} s; weights in {}",
+        "trained {} steps ({} samples) in {wall:.0} s; weights in {}",
+        tr.step,
+        tr.samples,
         out.display()
     );
     if args.json {

@@ -657,11 +657,19 @@ fn read_members(b: &[u8]) -> std::result::Result<Vec<(String, Vec<u8>)>, String>
         .collect()
 }
 
-fn parse_archive(b: &[u8]) -> std::result::Result<BTreeMap<String, NpyArray>, String> {
+/// The arrays of an archive whose key (the member name without ".npy") `wanted` accepts;
+/// the other members are not inflated.
+fn parse_archive(
+    b: &[u8],
+    wanted: &dyn Fn(&str) -> bool,
+) -> std::result::Result<BTreeMap<String, NpyArray>, String> {
     let mut arrays = BTreeMap::new();
     for e in read_directory(b)? {
         if e.name.ends_with('/') && e.size == 0 {
             continue; // a directory entry
+        }
+        if !wanted(e.name.strip_suffix(".npy").unwrap_or(&e.name)) {
+            continue;
         }
         let data = member_data(b, &e)?;
         let key = match e.name.strip_suffix(".npy") {
@@ -687,27 +695,54 @@ fn parse_archive(b: &[u8]) -> std::result::Result<BTreeMap<String, NpyArray>, St
 /// and the member) for anything that is not a valid archive of supported `.npy` arrays.
 pub fn read_npz(path: &Path) -> Result<BTreeMap<String, NpyArray>> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    parse_archive(&bytes).map_err(|reason| Error::format(path, reason))
+    parse_archive(&bytes, &|_| true).map_err(|reason| Error::format(path, reason))
+}
+
+/// The arrays named in `names` (without ".npy"), the other members left compressed: a
+/// shard's small arrays without inflating its patches. An archive without one of them is
+/// an [`Error::Format`] that names it and lists the arrays the archive does hold.
+pub fn read_npz_arrays(path: &Path, names: &[&str]) -> Result<BTreeMap<String, NpyArray>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let arrays = parse_archive(&bytes, &|key| names.contains(&key))
+        .map_err(|reason| Error::format(path, reason))?;
+    if let Some(missing) = names.iter().find(|n| !arrays.contains_key(**n)) {
+        let held = archive_keys(&bytes);
+        return Err(Error::format(
+            path,
+            format!(
+                "the archive has no array `{missing}`; it holds: {}",
+                if held.is_empty() {
+                    "nothing".to_owned()
+                } else {
+                    held.join(", ")
+                }
+            ),
+        ));
+    }
+    Ok(arrays)
+}
+
+/// The keys of an archive's members (names without ".npy"), sorted, directory entries
+/// left out.
+fn archive_keys(b: &[u8]) -> Vec<String> {
+    let mut keys: Vec<String> = read_directory(b)
+        .map(|d| {
+            d.iter()
+                .filter(|e| !(e.name.ends_with('/') && e.size == 0))
+                .map(|e| e.name.strip_suffix(".npy").unwrap_or(&e.name).to_owned())
+                .collect()
+        })
+        .unwrap_or_default();
+    keys.sort();
+    keys
 }
 
 /// One array of an archive, by name (without ".npy"); an archive without it is an
 /// [`Error::Format`] that lists the arrays it does hold.
 pub fn read_npz_array(path: &Path, name: &str) -> Result<NpyArray> {
-    let mut arrays = read_npz(path)?;
-    arrays.remove(name).ok_or_else(|| {
-        let names: Vec<&str> = arrays.keys().map(String::as_str).collect();
-        Error::format(
-            path,
-            format!(
-                "the archive has no array `{name}`; it holds: {}",
-                if names.is_empty() {
-                    "nothing".to_owned()
-                } else {
-                    names.join(", ")
-                }
-            ),
-        )
-    })
+    read_npz_arrays(path, &[name])?
+        .remove(name)
+        .ok_or_else(|| Error::format(path, format!("the archive has no array `{name}`")))
 }
 
 // ---------------------------------------------------------------------------------------
@@ -1612,7 +1647,7 @@ mod tests {
                     let mut b = bytes.clone();
                     b[i] ^= bit;
                     // Corruption in fields nobody checks (times, attributes) may pass.
-                    match parse_archive(&b) {
+                    match parse_archive(&b, &|_| true) {
                         Ok(_) => {}
                         Err(e) => assert!(!e.is_empty()),
                     }
@@ -1650,6 +1685,36 @@ mod tests {
     }
 
     #[test]
+    fn named_arrays_are_read_without_inflating_the_others() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("two.npz");
+        let a = NpyArray::f64(vec![4], vec![1.0, 2.0, 3.0, 4.0]).expect("a");
+        let b = NpyArray::f64(vec![64], (0..64).map(f64::from).collect()).expect("b");
+        write_npz(&path, &[("a", &a), ("b", &b)], true).expect("write");
+        let mut bytes = std::fs::read(&path).expect("read");
+        let entries = read_directory(&bytes).expect("dir");
+        let e = &entries[1];
+        assert_eq!(e.name, "b.npy");
+        // an invalid deflate stream in `b` only (block type 0b11 is reserved)
+        bytes[e.local_offset as usize + 30 + e.raw_name.len()] |= 0b110;
+        std::fs::write(&path, &bytes).expect("write");
+        let got = read_npz_arrays(&path, &["a"]).expect("`b` is never inflated");
+        assert_eq!(got.keys().collect::<Vec<_>>(), ["a"]);
+        assert_eq!(got["a"].to_f64(), [1.0, 2.0, 3.0, 4.0]);
+        assert_format_error(
+            read_npz_arrays(&path, &["a", "b"]),
+            "two.npz",
+            "member `b.npy`",
+        );
+        assert_format_error(read_npz(&path), "two.npz", "member `b.npy`");
+        assert_format_error(
+            read_npz_arrays(&path, &["a", "c"]),
+            "two.npz",
+            "no array `c`; it holds: a, b",
+        );
+    }
+
+    #[test]
     fn missing_member_is_a_format_error() {
         let dir = tempfile::tempdir().expect("tempdir");
         let path = fixture("numpy_savez.npz");
@@ -1680,7 +1745,7 @@ mod tests {
         let d = find_directory(&zip).expect("dir").offset;
         zip[8..10].copy_from_slice(&12u16.to_le_bytes());
         zip[d + 10..d + 12].copy_from_slice(&12u16.to_le_bytes());
-        let err = parse_archive(&zip).expect_err("bzip2");
+        let err = parse_archive(&zip, &|_| true).expect_err("bzip2");
         assert!(err.contains("compression method 12 (bzip2)"), "{err}");
     }
 
@@ -1825,7 +1890,8 @@ mod tests {
                 zip64_eocd: bits & 8 != 0,
             };
             let zip = craft_zip(&members, style);
-            let got = parse_archive(&zip).unwrap_or_else(|e| panic!("style {bits:#b}: {e}"));
+            let got =
+                parse_archive(&zip, &|_| true).unwrap_or_else(|e| panic!("style {bits:#b}: {e}"));
             assert_eq!(
                 got.len(),
                 2,
@@ -1844,7 +1910,7 @@ mod tests {
         );
         let loc = zip.len() - EOCD_LEN - 20;
         zip[loc + 8..loc + 16].copy_from_slice(&u64::MAX.to_le_bytes());
-        let err = parse_archive(&zip).expect_err("bad locator");
+        let err = parse_archive(&zip, &|_| true).expect_err("bad locator");
         assert!(err.contains("ZIP64"), "{err}");
         // Central 0xFFFFFFFF fields without the extra field.
         let style = ZipStyle {
@@ -1854,7 +1920,7 @@ mod tests {
         let mut zip = craft_zip(&members[..1], style);
         let d = find_directory(&zip).expect("dir").offset;
         zip[d + 30..d + 32].copy_from_slice(&0u16.to_le_bytes()); // extra length 0
-        let err = parse_archive(&zip).expect_err("missing zip64 extra");
+        let err = parse_archive(&zip, &|_| true).expect_err("missing zip64 extra");
         assert!(err.contains("ZIP64"), "{err}");
     }
 

@@ -29,7 +29,7 @@ use super::representation::{
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::grasp::{Grasp, GraspSet};
-use crate::io::npz::{NpyArray, NpyData, read_npz, write_npz};
+use crate::io::npz::{NpyArray, NpyData, read_npz, read_npz_arrays, write_npz};
 use crate::patch::{PATCH_CHANNELS, PatchParams, crop_patches};
 
 /// The graspnet depth every label is moved to, and every prediction decoded with, metres.
@@ -252,6 +252,18 @@ fn orientation(gamma: f64, beta: f64) -> Rotation3<f64> {
         * Rotation3::from_axis_angle(&Vector3::y_axis(), beta)
 }
 
+/// `a.angle_to(b)` from the trace of `b · aᵀ` alone, its diagonal summed in the order
+/// nalgebra's product sums it: the same value bit for bit, at a third of the
+/// multiplications, and 0 where rounding puts the cosine past 1 (`angle_to` gives NaN
+/// there, which the soft labels' `max` would skip).
+fn angle_between(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
+    let (a, b) = (a.matrix(), b.matrix());
+    let diag = |i: usize| b[(i, 0)] * a[(i, 0)] + b[(i, 1)] * a[(i, 1)] + b[(i, 2)] * a[(i, 2)];
+    ((diag(0) + diag(1) + diag(2) - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+}
+
 impl HeadTargets {
     /// Cells of the orientation and position targets.
     pub const CELLS: usize = THETA_BINS * NUM_ANCHORS;
@@ -300,7 +312,7 @@ impl HeadTargets {
             residual[bin] += w * res;
             let rot = orientation(g.gamma, g.beta);
             for (a, ra) in anchor_rot.iter().enumerate() {
-                let d = ra.angle_to(&rot);
+                let d = angle_between(ra, &rot);
                 let soft = (-(d * d) / two_s2).exp() as f32;
                 let cell = bin * NUM_ANCHORS + a;
                 t.anchor_soft[cell] = t.anchor_soft[cell].max(soft);
@@ -519,7 +531,7 @@ fn rgb_byte(v: f32) -> u8 {
 }
 
 /// Whether shards drawn with `b` may follow shards drawn with `a` in one training set.
-fn check_same_regions(a: &RegionParams, b: &RegionParams) -> Result<()> {
+pub(super) fn check_same_regions(a: &RegionParams, b: &RegionParams) -> Result<()> {
     if b.patch != a.patch {
         return Err(Error::invalid_argument(
             "shard",
@@ -561,11 +573,7 @@ impl RawShard {
     fn read(path: &Path) -> Result<Self> {
         let mut arrays = read_npz(path)?;
         let bad = |reason: String| Error::format(path, reason);
-        let mut take = |name: &str| {
-            arrays
-                .remove(name)
-                .ok_or_else(|| Error::format(path, format!("region shard has no `{name}` array")))
-        };
+        let mut take = |name: &str| take_array(&mut arrays, path, name);
         let rgb = take("rgb")?;
         let xyz = take("xyz")?;
         let valid = take("valid")?;
@@ -573,13 +581,7 @@ impl RawShard {
         let source = take("source")?;
         let labels = take("labels")?;
         let start = take("label_start")?;
-        let params = take("params")?;
-        let bytes = |a: NpyArray, name: &str| match a.data {
-            NpyData::U8(v) => Ok(v),
-            other => Err(bad(format!("`{name}` must be u8, got {}", other.descr()))),
-        };
-        let params: RegionParams = serde_json::from_slice(&bytes(params, "params")?)
-            .map_err(|e| bad(format!("`params` is not RegionParams JSON: {e}")))?;
+        let params = parse_params(path, take("params")?)?;
         let shape = rgb.shape.clone();
         if shape.len() != 4 || shape[1] != 3 || shape[2] != shape[3] {
             return Err(bad(format!("`rgb` must be [N, 3, S, S], got {shape:?}")));
@@ -605,21 +607,7 @@ impl RawShard {
         expect(&valid, &[n, s, s], "valid")?;
         expect(&centers, &[n, 3], "centers")?;
         expect(&source, &[n, 2], "source")?;
-        expect(&start, &[n + 1], "label_start")?;
-        if labels.shape.len() != 2 || labels.shape[1] != LABEL_COLS {
-            return Err(bad(format!(
-                "`labels` must be [M, {LABEL_COLS}], got {:?}",
-                labels.shape
-            )));
-        }
-        let rows = labels.to_f32();
-        let m = labels.shape[0];
-        let start: Vec<i64> = start.to_f64().iter().map(|&v| v as i64).collect();
-        if start[0] != 0 || start[n] as usize != m || start.windows(2).any(|w| w[1] < w[0]) {
-            return Err(bad(format!(
-                "`label_start` must rise from 0 to the {m} label rows"
-            )));
-        }
+        let labels = parse_labels(path, &labels, &start, Some(n))?;
         let xyz = match xyz.data {
             NpyData::F32(v) => v,
             _ => xyz.to_f32(),
@@ -628,23 +616,98 @@ impl RawShard {
         let src = source.to_f64();
         Ok(Self {
             size: s,
-            rgb: bytes(rgb, "rgb")?,
+            rgb: u8_data(path, rgb, "rgb")?,
             xyz,
             valid: valid.to_bool(),
             centers: c.chunks(3).map(|v| Point3::new(v[0], v[1], v[2])).collect(),
             source: src.chunks(2).map(|v| (v[0] as u32, v[1] as u32)).collect(),
-            labels: start
-                .windows(2)
-                .map(|w| {
-                    rows[w[0] as usize * LABEL_COLS..w[1] as usize * LABEL_COLS]
-                        .chunks(LABEL_COLS)
-                        .map(RegionLabel::from_row)
-                        .collect()
-                })
-                .collect(),
+            labels,
             params,
         })
     }
+}
+
+/// A shard's labels and how its regions were drawn, read without inflating its patches
+/// (a few percent of the file): what a [`super::stream::ShardStream`] scans.
+///
+/// # Errors
+/// As [`RegionShard::read`] for the `labels`, `label_start` and `params` arrays.
+pub fn read_shard_labels(path: &Path) -> Result<(RegionParams, Vec<Vec<RegionLabel>>)> {
+    let mut arrays = read_npz_arrays(path, &["labels", "label_start", "params"])?;
+    let labels = take_array(&mut arrays, path, "labels")?;
+    let start = take_array(&mut arrays, path, "label_start")?;
+    let params = parse_params(path, take_array(&mut arrays, path, "params")?)?;
+    Ok((params, parse_labels(path, &labels, &start, None)?))
+}
+
+/// Removes array `name` from a shard file's arrays.
+fn take_array(
+    arrays: &mut std::collections::BTreeMap<String, NpyArray>,
+    path: &Path,
+    name: &str,
+) -> Result<NpyArray> {
+    arrays
+        .remove(name)
+        .ok_or_else(|| Error::format(path, format!("region shard has no `{name}` array")))
+}
+
+/// A u8 array's bytes.
+fn u8_data(path: &Path, a: NpyArray, name: &str) -> Result<Vec<u8>> {
+    match a.data {
+        NpyData::U8(v) => Ok(v),
+        other => Err(Error::format(
+            path,
+            format!("`{name}` must be u8, got {}", other.descr()),
+        )),
+    }
+}
+
+/// A shard's `params` array: [`RegionParams`] as JSON bytes.
+fn parse_params(path: &Path, params: NpyArray) -> Result<RegionParams> {
+    serde_json::from_slice(&u8_data(path, params, "params")?)
+        .map_err(|e| Error::format(path, format!("`params` is not RegionParams JSON: {e}")))
+}
+
+/// A shard's labels per patch from its `labels` rows and `label_start` offsets, for `n`
+/// patches when the count is known from the other arrays.
+fn parse_labels(
+    path: &Path,
+    labels: &NpyArray,
+    start: &NpyArray,
+    n: Option<usize>,
+) -> Result<Vec<Vec<RegionLabel>>> {
+    let bad = |reason: String| Error::format(path, reason);
+    if start.shape.len() != 1 || start.shape[0] == 0 || n.is_some_and(|n| start.shape[0] != n + 1) {
+        return Err(bad(format!(
+            "`label_start` must be [N + 1]{}, got {:?}",
+            n.map(|n| format!(" = [{}]", n + 1)).unwrap_or_default(),
+            start.shape
+        )));
+    }
+    let n = start.shape[0] - 1;
+    if labels.shape.len() != 2 || labels.shape[1] != LABEL_COLS {
+        return Err(bad(format!(
+            "`labels` must be [M, {LABEL_COLS}], got {:?}",
+            labels.shape
+        )));
+    }
+    let rows = labels.to_f32();
+    let m = labels.shape[0];
+    let start: Vec<i64> = start.to_f64().iter().map(|&v| v as i64).collect();
+    if start[0] != 0 || start[n] as usize != m || start.windows(2).any(|w| w[1] < w[0]) {
+        return Err(bad(format!(
+            "`label_start` must rise from 0 to the {m} label rows"
+        )));
+    }
+    Ok(start
+        .windows(2)
+        .map(|w| {
+            rows[w[0] as usize * LABEL_COLS..w[1] as usize * LABEL_COLS]
+                .chunks(LABEL_COLS)
+                .map(RegionLabel::from_row)
+                .collect()
+        })
+        .collect())
 }
 
 /// The channel groups of a patch a network reads: R, G, B (channels 0-2) and X, Y
@@ -998,6 +1061,36 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn angle_between_is_angle_to_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        use rand::Rng;
+        let mut nan = 0;
+        for _ in 0..200_000 {
+            let mut angle = || rng.random_range(-3.2..3.2);
+            let (a, b) = (orientation(angle(), angle()), orientation(angle(), angle()));
+            let want = a.angle_to(&b);
+            if want.is_nan() {
+                nan += 1;
+            } else {
+                assert_eq!(
+                    angle_between(&a, &b).to_bits(),
+                    want.to_bits(),
+                    "{a:?} {b:?}"
+                );
+            }
+        }
+        assert_eq!(nan, 0);
+        // where `angle_to` rounds to NaN: the same rotation, built twice
+        let r = orientation(0.3, -0.7);
+        let same = Rotation3::from_matrix_unchecked(*r.matrix());
+        assert_eq!(angle_between(&r, &same), r.angle_to(&same).max(0.0));
+        for (g, b) in [(0.1, 0.2), (-1.3, 0.9), (2.9, -0.4), (0.0, 0.0)] {
+            let r = orientation(g, b);
+            assert!(angle_between(&r, &r).abs() < 1e-7, "{g} {b}");
+        }
+    }
+
+    #[test]
     fn no_labels_no_targets() {
         let t = HeadTargets::encode(&[], &OrientationAnchors::default(), MAX_OFFSET);
         assert!(t.theta_mask.iter().all(|&v| v == 0.0));
@@ -1006,7 +1099,7 @@ pub(crate) mod tests {
 
     /// A shard of `n` 4 × 4 patches whose value `i` (of the `[N, 6, 4, 4]` array) is
     /// `rgb(i)` in the RGB planes and `xyz(i)` in the others; no labels or centres yet.
-    fn four_pixel_shard(
+    pub(crate) fn four_pixel_shard(
         n: usize,
         rgb: impl Fn(usize) -> f32,
         xyz: impl Fn(usize) -> f32,

@@ -4,7 +4,8 @@
 //! - [`representation`]: the grasp representation `(Δt, θ, β, γ, w)` its heads predict;
 //! - [`centers`]: the region centres of its dataset (graspable-area heatmap, grid sampling);
 //! - [`dataset`]: region patches, their labels, the heads' targets and the on-disk shards;
-//! - [`augment`]: the eight exact symmetries of a patch and its labels, for training.
+//! - [`augment`]: the eight exact symmetries of a patch and its labels, for training;
+//! - [`stream`]: training sets larger than memory, read a few shards at a time.
 //!
 //! With the `tognet` feature (on by default), on burn's pure-Rust CPU backend (`cuda`
 //! feature: NVIDIA GPUs):
@@ -17,6 +18,7 @@ pub mod augment;
 pub mod centers;
 pub mod dataset;
 pub mod representation;
+pub mod stream;
 
 #[cfg(feature = "tognet")]
 mod cpu;
