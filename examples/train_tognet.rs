@@ -392,7 +392,7 @@ impl Trainer<'_> {
                     self.device,
                 )?
             }
-            BatchTargets::Fixed(targets) => make_batch(patches, targets, idx, self.device),
+            BatchTargets::Fixed(targets) => make_batch(patches, targets, idx, self.device)?,
         };
         let out = model.forward(batch.patches.clone());
         let l = losses(&out, &batch, &self.weights);

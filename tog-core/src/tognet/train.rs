@@ -137,20 +137,43 @@ pub struct Batch {
 /// [`TrainingPatches`](super::dataset::TrainingPatches)) and their `targets` into a batch
 /// on `device`.
 ///
-/// # Panics
-/// When an index in `idx` is out of range of `patches` or `targets`.
+/// # Errors
+/// [`Error::InvalidArgument`] when `targets` is not one per patch, or an index in `idx`
+/// is past the patches.
 pub fn make_batch<P: PatchSource + ?Sized>(
     patches: &P,
     targets: &[HeadTargets],
     idx: &[usize],
     device: &Device,
-) -> Batch {
+) -> Result<Batch> {
+    if targets.len() != patches.num_patches() {
+        return Err(Error::invalid_argument(
+            "targets",
+            format!(
+                "one per patch is needed: {} patches, {} targets",
+                patches.num_patches(),
+                targets.len()
+            ),
+        ));
+    }
+    check_indices(patches, idx)?;
     let s = patches.patch_size();
     let mut x = Vec::with_capacity(idx.len() * PATCH_CHANNELS * s * s);
     for &i in idx {
         patches.extend_patch(i, &mut x);
     }
-    assemble(s, x, idx.iter().map(|&i| &targets[i]), device)
+    Ok(assemble(s, x, idx.iter().map(|&i| &targets[i]), device))
+}
+
+/// Every index of `idx` below the number of patches.
+fn check_indices<P: PatchSource + ?Sized>(patches: &P, idx: &[usize]) -> Result<()> {
+    match idx.iter().find(|&&i| i >= patches.num_patches()) {
+        Some(i) => Err(Error::invalid_argument(
+            "idx",
+            format!("patch {i} is past the {} patches", patches.num_patches()),
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Like [`make_batch`], with patch `idx[k]` and its labels transformed by
@@ -158,10 +181,8 @@ pub fn make_batch<P: PatchSource + ?Sized>(
 /// `max_offset` (as [`HeadTargets::encode_with`]).
 ///
 /// # Errors
-/// [`Error::InvalidArgument`] when `idx` and `symmetries` differ in length.
-///
-/// # Panics
-/// When an index in `idx` is out of range of `patches`.
+/// [`Error::InvalidArgument`] when `idx` and `symmetries` differ in length, or an index
+/// in `idx` is past the patches.
 pub fn make_augmented_batch<P: PatchSource + ?Sized>(
     patches: &P,
     idx: &[usize],
@@ -181,6 +202,7 @@ pub fn make_augmented_batch<P: PatchSource + ?Sized>(
             ),
         ));
     }
+    check_indices(patches, idx)?;
     let s = patches.patch_size();
     let mut x = Vec::with_capacity(idx.len() * PATCH_CHANNELS * s * s);
     let (mut plain, mut turned) = (Vec::new(), Vec::new());
@@ -354,6 +376,30 @@ mod tests {
     }
 
     #[test]
+    fn batches_of_patches_that_are_not_there_are_typed_errors() {
+        let config = tiny_config();
+        let (shard, targets) = toy_shard(&config);
+        let device = Device::flex();
+        let n = shard.len();
+        let msg = |r: Result<Batch>| r.map(|_| ()).expect_err("refused").to_string();
+        let e = msg(make_batch(&shard, &targets, &[0, n], &device));
+        assert!(e.contains(&format!("patch {n} is past the {n} patches")), "{e}");
+        let e = msg(make_batch(&shard, &targets[1..], &[0], &device));
+        assert!(e.contains("one per patch"), "{e}");
+        let max = crate::tognet::representation::MAX_OFFSET;
+        let e = msg(make_augmented_batch(
+            &shard,
+            &[n + 3],
+            &[PatchSymmetry::IDENTITY],
+            &config.anchors,
+            max,
+            LabelTies::First,
+            &device,
+        ));
+        assert!(e.contains("past the"), "{e}");
+    }
+
+    #[test]
     fn an_augmented_batch_is_the_batch_of_the_transformed_samples() {
         let config = tiny_config();
         let (shard, targets) = toy_shard(&config);
@@ -371,7 +417,7 @@ mod tests {
         let augmented = |syms: &[PatchSymmetry]| {
             make_augmented_batch(&shard, &idx, syms, &anchors, max, LabelTies::First, &device)
         };
-        let plain = make_batch(&shard, &targets, &idx, &device);
+        let plain = make_batch(&shard, &targets, &idx, &device).expect("batch");
         let same = augmented(&[PatchSymmetry::IDENTITY; 8]).expect("one symmetry a patch");
         assert_eq!(data(&plain), data(&same));
         assert_eq!(plain.labelled, same.labelled);
@@ -452,9 +498,9 @@ mod tests {
         for (name, of_shard, of_lean, of_full) in [
             (
                 "plain",
-                make_batch(&shard, &targets, &idx, &device),
-                make_batch(&lean, &targets, &idx, &device),
-                make_batch(&full, &targets, &idx, &device),
+                make_batch(&shard, &targets, &idx, &device).expect("batch"),
+                make_batch(&lean, &targets, &idx, &device).expect("batch"),
+                make_batch(&full, &targets, &idx, &device).expect("batch"),
             ),
             (
                 "augmented",
@@ -503,7 +549,7 @@ mod tests {
         // move its initialisation (a CI run failed here once), and at 60 steps 1 of 12 seeds (9) had not yet
         // separated the two regions (150: 12 of 12)
         for _ in 0..150 {
-            let batch = make_batch(&shard, &targets, &idx, &device);
+            let batch = make_batch(&shard, &targets, &idx, &device).expect("batch");
             let l = losses(&model.forward(batch.patches.clone()), &batch, &w);
             let v: f32 = l.total.clone().into_scalar();
             first.get_or_insert(v);
@@ -514,7 +560,7 @@ mod tests {
         let first = first.expect("ran");
         assert!(last < 0.5 * first, "loss {first} -> {last}");
         let eval = model.valid();
-        let batch = make_batch(&shard, &targets, &idx, &Device::flex());
+        let batch = make_batch(&shard, &targets, &idx, &Device::flex()).expect("batch");
         let probs: Vec<f32> =
             burn::tensor::activation::softmax(eval.forward(batch.patches).theta_logits, 1)
                 .try_into_vec_as::<f32>()
@@ -546,7 +592,7 @@ mod tests {
         type Optim = burn::optim::ModuleOptimizer;
         let steps = |mut model: TogNetModel, optim: &mut Optim, n: usize| {
             for _ in 0..n {
-                let batch = make_batch(&shard, &targets, &idx, &device);
+                let batch = make_batch(&shard, &targets, &idx, &device).expect("batch");
                 let l = losses(&model.forward(batch.patches.clone()), &batch, &w);
                 let grads = GradientsParams::from_grads(l.total.backward(), &model);
                 model = optim.step(3e-3, model, grads);
@@ -554,7 +600,7 @@ mod tests {
             model
         };
         let outputs = |model: &TogNetModel| -> Vec<f32> {
-            let batch = make_batch(&shard, &targets, &idx, &Device::flex());
+            let batch = make_batch(&shard, &targets, &idx, &Device::flex()).expect("batch");
             let out = model.valid().forward(batch.patches);
             let mut v: Vec<f32> = out.theta_logits.try_into_vec_as().expect("read");
             v.extend(out.anchor_logits.try_into_vec_as::<f32>().expect("read"));
