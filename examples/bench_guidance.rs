@@ -189,7 +189,7 @@ fn seen_objects(
                 return None;
             }
             let (u, _) = mask.centroid()?;
-            let aabb = o.aabb();
+            let aabb = o.aabb().ok()?;
             let eye = Point3::from(camera_pose.translation.vector);
             Some(Seen {
                 id: o.id,
@@ -516,7 +516,7 @@ fn main() -> Result<()> {
             if placed == POINTING_PER_SCENE {
                 break;
             }
-            let Some(aim) = scene.object(s.id).map(|o| o.top_center()) else {
+            let Some(aim) = scene.object(s.id).and_then(|o| o.top_center().ok()) else {
                 continue;
             };
             let Some(hand) = (0..PLACEMENT_TRIES)
@@ -529,7 +529,7 @@ fn main() -> Result<()> {
                         seed * 16 + k,
                     )
                 })
-                .find(|h| !h.intersects_scene(&scene))
+                .find(|h| matches!(h.intersects_scene(&scene), Ok(false)))
             else {
                 continue;
             };

@@ -167,10 +167,7 @@ fn main() -> Result<()> {
 
     // the cue
     let (frame, cue_text, target) = if args.point {
-        let aim = scene
-            .object(pick_target)
-            .map(|o| o.top_center())
-            .context("target")?;
+        let aim = scene.object(pick_target).context("target")?.top_center()?;
         let hand = (0..16)
             .filter_map(|k| {
                 PointingHand::for_view(
@@ -181,7 +178,7 @@ fn main() -> Result<()> {
                     args.seed * 16 + k,
                 )
             })
-            .find(|h| !h.intersects_scene(&scene))
+            .find(|h| matches!(h.intersects_scene(&scene), Ok(false)))
             .context("no hand placement points at the target without touching the scene")?;
         let with_hand = render_with_hand(&scene, &intrinsics, &camera, Some(&hand))?;
         let frame: RgbdFrame = sensor

@@ -73,7 +73,7 @@ fn main() -> Result<()> {
     // whole hand wins
     let placements: Vec<(u16, Point3<f64>, PointingHand)> = ids
         .iter()
-        .filter_map(|&id| Some((id, scene.object(id)?.top_center())))
+        .filter_map(|&id| Some((id, scene.object(id)?.top_center().ok()?)))
         .flat_map(|(id, target)| {
             (0..PLACEMENT_TRIES).filter_map(move |s| {
                 let hand = PointingHand::for_view(
@@ -86,7 +86,7 @@ fn main() -> Result<()> {
                 Some((id, target, hand))
             })
         })
-        .filter(|(_, _, h)| !h.intersects_scene(&scene))
+        .filter(|(_, _, h)| matches!(h.intersects_scene(&scene), Ok(false)))
         .collect();
     let margin = WHOLE_HAND_MARGIN * f64::from(intrinsics.width);
     let shows_whole_hand = |h: &PointingHand| {

@@ -34,12 +34,12 @@ fn pointing_episode(seed: u64) -> Option<(RenderOutput, u16, [Point2<f64>; NUM_L
     let scene = TabletopScene::generate(seed, &SceneParams::default()).ok()?;
     let cam = sample_camera_pose(seed, &ViewParams::default()).ok()?;
     for o in &scene.objects {
-        let aim = o.top_center();
+        let aim = o.top_center().expect("generated shapes are valid");
         let Some(hand) = (0..4)
             .filter_map(|s| {
                 PointingHand::for_view(aim, &cam, &k, &HandParams::default(), seed * 16 + s)
             })
-            .find(|h| !h.intersects_scene(&scene))
+            .find(|h| !h.intersects_scene(&scene).expect("valid scene"))
         else {
             continue;
         };

@@ -64,7 +64,7 @@ fn planned_picks_clear_the_exact_scene() {
         )];
         for o in &ep.scene.objects {
             if o.id != ep.target {
-                let (s, p) = o.shape_and_pose();
+                let (s, p) = o.shape_and_pose().expect("generated shapes are valid");
                 obstacles.push((format!("object {}", o.id), s, p));
             }
         }

@@ -193,7 +193,7 @@ fn surface_samples(
     density: f64,
 ) -> Vec<(Voxel, Point3<f64>, Vector3<f64>)> {
     let (vertices, faces) = shape.trimesh();
-    let parry = shape.parry_shape();
+    let parry = shape.parry_shape_unchecked();
     let id = parry3d_f64::math::Pose::identity();
     let areas: Vec<f64> = faces
         .iter()
@@ -316,7 +316,7 @@ impl<'a> Annotator<'a> {
             .iter()
             .all(|p| matches!(p.geometry, PieceGeometry::Primitive(_)));
         let caster = if primitives_only {
-            Caster::Exact(shape.parry_shape())
+            Caster::Exact(shape.parry_shape_unchecked())
         } else {
             let pts: Vec<_> = vertices.iter().map(to_parry_point).collect();
             Caster::Mesh(Box::new(TriMesh::new(pts, tris).map_err(|e| {

@@ -146,7 +146,7 @@ pub(crate) fn object_spec(o: &SceneObject, params: &SettleParams) -> serde_json:
     let model = o.model.and_then(|id| model(id).ok());
     let density = model.map_or(params.density, |m| m.density);
     let friction = model.map_or(params.friction, |m| m.friction);
-    let mp = o.shape.mass_properties(density);
+    let mp = o.shape.mass_properties_unchecked(density);
     let (vertices, _) = o.shape.trimesh();
     let reach = vertices
         .iter()
@@ -393,7 +393,7 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
         ));
         let x = rng.random_range(-params.spread..params.spread);
         let y = rng.random_range(-params.spread..params.spread);
-        let shape = model.shape.parry_shape();
+        let shape = model.shape.parry_shape_unchecked();
         // obstacles raised by 1 cm: what fits leaves 1 cm of air below it
         let fits = |z: f64| {
             let pose = to_parry_pose(&Isometry3::from_parts(Translation3::new(x, y, z), q));
@@ -419,7 +419,7 @@ fn drop_scene(seed: u64, attempt: u64, params: &ClutterParams) -> TabletopScene 
             Isometry3::from_parts(Translation3::new(x, y, z), q),
         );
         // the parry shapes of what is placed, built once instead of at every height tried
-        placed.push(object.shape_and_pose());
+        placed.push(object.shape_and_pose_unchecked());
         objects.push(object);
     }
     TabletopScene { seed, objects }

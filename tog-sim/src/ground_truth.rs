@@ -30,12 +30,22 @@ impl GraspCheck {
     }
 }
 
-/// Distance from a table-frame point to the surface of object `id` (inside or outside).
-pub fn distance_to_object(scene: &TabletopScene, id: u16, p_table: &Point3<f64>) -> Option<f64> {
-    let o = scene.object(id)?;
-    let (shape, pose) = o.shape_and_pose();
+/// Distance from a table-frame point to the surface of object `id` (inside or outside);
+/// `None` when the scene has no such object.
+///
+/// # Errors
+/// As [`SceneObject::validate`](crate::scene::SceneObject::validate) for the object.
+pub fn distance_to_object(
+    scene: &TabletopScene,
+    id: u16,
+    p_table: &Point3<f64>,
+) -> Result<Option<f64>> {
+    let Some(o) = scene.object(id) else {
+        return Ok(None);
+    };
+    let (shape, pose) = o.shape_and_pose()?;
     let proj = shape.project_point(&to_parry_pose(&pose), to_parry_point(p_table), false);
-    Some((proj.point - to_parry_point(p_table)).length())
+    Ok(Some((proj.point - to_parry_point(p_table)).length()))
 }
 
 /// Checks a grasp given in the camera frame; `camera_pose` is `T_table←camera`. The
@@ -75,7 +85,7 @@ pub fn check_grasps(
         .objects
         .iter()
         .map(|o| {
-            let (s, p) = o.shape_and_pose();
+            let (s, p) = o.shape_and_pose_unchecked();
             (
                 format!("object {} ({} {})", o.id, o.color_name, o.category),
                 s,
@@ -239,10 +249,18 @@ fn signed_distance(a: &(SharedShape, Isometry3<f64>), b: &(SharedShape, Isometry
 
 /// Penetrations and support gaps of every object against the exact geometry of the
 /// others and the table.
-pub fn resting_report(scene: &TabletopScene) -> RestingReport {
+///
+/// # Errors
+/// As [`TabletopScene::validate`].
+pub fn resting_report(scene: &TabletopScene) -> Result<RestingReport> {
+    scene.validate()?;
     let (t, tp) = scene.table();
     let table = (SharedShape::new(t), tp);
-    let shapes: Vec<_> = scene.objects.iter().map(|o| o.shape_and_pose()).collect();
+    let shapes: Vec<_> = scene
+        .objects
+        .iter()
+        .map(|o| o.shape_and_pose_unchecked())
+        .collect();
     let mut penetration = Vec::with_capacity(shapes.len());
     let mut support_gap = Vec::with_capacity(shapes.len());
     for (i, s) in shapes.iter().enumerate() {
@@ -262,8 +280,8 @@ pub fn resting_report(scene: &TabletopScene) -> RestingReport {
         penetration.push((deepest, with));
         support_gap.push(gap);
     }
-    RestingReport {
+    Ok(RestingReport {
         penetration,
         support_gap,
-    }
+    })
 }

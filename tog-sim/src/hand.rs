@@ -418,21 +418,29 @@ impl PointingHand {
     }
 
     /// Whether any part of the hand overlaps an object of `scene`.
-    pub fn intersects_scene(&self, scene: &crate::scene::TabletopScene) -> bool {
-        self.parts.iter().any(|p| {
+    ///
+    /// # Errors
+    /// As [`TabletopScene::validate`](crate::scene::TabletopScene::validate).
+    pub fn intersects_scene(&self, scene: &crate::scene::TabletopScene) -> Result<bool> {
+        scene.validate()?;
+        let objects: Vec<_> = scene
+            .objects
+            .iter()
+            .map(|o| o.shape_and_pose_unchecked())
+            .collect();
+        Ok(self.parts.iter().any(|p| {
             let pp = to_parry_pose(&p.pose);
-            scene.objects.iter().any(|o| {
-                let (s, pose) = o.shape_and_pose();
+            objects.iter().any(|(s, pose)| {
                 parry3d_f64::query::intersection_test(
                     &pp,
                     p.shape.as_ref(),
-                    &to_parry_pose(&pose),
+                    &to_parry_pose(pose),
                     s.as_ref(),
                 )
                 // unsupported shape pairs: fall back to "no"
                 .is_ok_and(|x| x.intersecting)
             })
-        })
+        }))
     }
 
     /// Whether the ray from `from` to `to` passes through the hand before reaching `to`.
@@ -581,7 +589,9 @@ mod tests {
     }
 
     fn top_center(scene: &TabletopScene, id: u16) -> Point3<f64> {
-        scene.objects[usize::from(id)].top_center()
+        scene.objects[usize::from(id)]
+            .top_center()
+            .expect("generated shapes are valid")
     }
 
     #[test]
@@ -641,7 +651,7 @@ mod tests {
             let target = top_center(&scene, id);
             let Some(hand) = (0..8)
                 .filter_map(|s| PointingHand::for_view(target, &cam, &k, &params, seed * 8 + s))
-                .find(|h| !h.intersects_scene(&scene))
+                .find(|h| !h.intersects_scene(&scene).expect("valid scene"))
             else {
                 continue;
             };

@@ -82,7 +82,7 @@ fn signed_distance_parts(
 /// [`ObjectShape::validate`].
 pub fn ply_bytes(shape: &ObjectShape, seed: u64) -> Result<Vec<u8>> {
     let points = surface_points(shape, PLY_SPACING, seed)?;
-    let parry = shape.parry_shape();
+    let parry = shape.parry_shape_unchecked();
     let mut out = format!(
         "ply\nformat binary_little_endian 1.0\ncomment TOG object model, surface samples {} mm apart\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty float nx\nproperty float ny\nproperty float nz\nend_header\n",
         PLY_SPACING * 1000.0,
@@ -131,11 +131,11 @@ pub fn sdf_text(shape: &ObjectShape) -> Result<String> {
     let dims = (hi - lo + Vector3::repeat(2.0 * SDF_PADDING)) / SDF_RESOLUTION;
     let [nx, ny, nz] = [0, 1, 2].map(|k| dims[k].ceil() as usize + 1);
     let parts: Vec<_> = shape
-        .parts()
+        .parts_unchecked()
         .into_iter()
         .map(|(pose, s)| (to_parry_pose(&pose), s))
         .collect();
-    let union = shape.parry_shape();
+    let union = shape.parry_shape_unchecked();
     let id = to_parry_pose(&nalgebra::Isometry3::identity());
     // one z-slice per task; x fastest, then y, then z
     let slices: Vec<String> = (0..nz)

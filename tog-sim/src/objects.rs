@@ -500,7 +500,10 @@ mod tests {
             let (v, f) = m.shape.trimesh();
             assert!(mesh_volume(&v, &f) > 1e-6, "{}: no volume", m.name);
             assert!(m.friction >= 0.5, "{}", m.name);
-            let mp = m.shape.mass_properties(m.density);
+            let mp = m
+                .shape
+                .mass_properties(m.density)
+                .expect("library shapes are valid");
             assert!(
                 (0.005..1.0).contains(&mp.mass),
                 "{}: {} kg",

@@ -85,7 +85,7 @@ pub fn render_with_hand(
         .objects
         .iter()
         .map(|o| {
-            let (shape, pose) = o.shape_and_pose();
+            let (shape, pose) = o.shape_and_pose_unchecked();
             Body {
                 shape,
                 pose: to_parry_pose(&pose),

@@ -146,23 +146,74 @@ impl SceneObject {
         )
     }
 
+    /// Checks what building its parry shape needs: `id` below `u16::MAX` (labels are
+    /// `id + 1`), a finite pose, and a shape that passes [`ObjectShape::validate`].
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] naming the object and the field.
+    pub fn validate(&self) -> Result<()> {
+        let what = || format!("object {} ({} {})", self.id, self.color_name, self.category);
+        if self.id == u16::MAX {
+            return Err(Error::invalid_argument(
+                "scene objects",
+                format!(
+                    "{}: `id` must be below {} (labels are id + 1)",
+                    what(),
+                    u16::MAX
+                ),
+            ));
+        }
+        let pose = &self.pose;
+        if !(pose.translation.vector.iter().all(|v| v.is_finite())
+            && pose.rotation.coords.iter().all(|v| v.is_finite()))
+        {
+            return Err(Error::invalid_argument(
+                "scene objects",
+                format!("{}: `pose` must be finite, got {pose:?}", what()),
+            ));
+        }
+        if let Some(problem) = self.shape.problem() {
+            return Err(Error::invalid_argument(
+                "scene objects",
+                format!("{}: shape: {problem}", what()),
+            ));
+        }
+        Ok(())
+    }
+
     /// The parry shape and its pose `T_table←object`.
-    pub fn shape_and_pose(&self) -> (SharedShape, Isometry3<f64>) {
-        (self.shape.parry_shape(), self.pose)
+    ///
+    /// # Errors
+    /// As [`SceneObject::validate`].
+    pub fn shape_and_pose(&self) -> Result<(SharedShape, Isometry3<f64>)> {
+        self.validate()?;
+        Ok(self.shape_and_pose_unchecked())
+    }
+
+    /// [`SceneObject::shape_and_pose`] of an object that passed
+    /// [`SceneObject::validate`] (through [`TabletopScene::validate`], say).
+    pub(crate) fn shape_and_pose_unchecked(&self) -> (SharedShape, Isometry3<f64>) {
+        (self.shape.parry_shape_unchecked(), self.pose)
     }
 
     /// Its axis-aligned bounding box, table frame.
-    pub fn aabb(&self) -> parry3d_f64::bounding_volume::Aabb {
-        let (shape, pose) = self.shape_and_pose();
-        shape.compute_aabb(&tog_core::geometry::to_parry_pose(&pose))
+    ///
+    /// # Errors
+    /// As [`SceneObject::validate`].
+    pub fn aabb(&self) -> Result<parry3d_f64::bounding_volume::Aabb> {
+        let (shape, pose) = self.shape_and_pose()?;
+        Ok(shape.compute_aabb(&tog_core::geometry::to_parry_pose(&pose)))
     }
 
     /// The top centre of its bounding box (the centre column's highest point), table
     /// frame: where a person points at it.
-    pub fn top_center(&self) -> Point3<f64> {
-        let aabb = self.aabb();
+    ///
+    /// # Errors
+    /// As [`SceneObject::validate`].
+    pub fn top_center(&self) -> Result<Point3<f64>> {
+        let aabb = self.aabb()?;
         let c = aabb.center();
-        Point3::new(c.x, c.y, aabb.maxs.z)
+        Ok(Point3::new(c.x, c.y, aabb.maxs.z))
     }
 }
 
@@ -299,35 +350,7 @@ impl TabletopScene {
     /// labels and settling call it, so a hand-built or deserialized scene that parry
     /// would refuse is an error, not a panic.
     pub fn validate(&self) -> Result<()> {
-        for o in &self.objects {
-            let what = || format!("object {} ({} {})", o.id, o.color_name, o.category);
-            if o.id == u16::MAX {
-                return Err(Error::invalid_argument(
-                    "scene objects",
-                    format!(
-                        "{}: `id` must be below {} (labels are id + 1)",
-                        what(),
-                        u16::MAX
-                    ),
-                ));
-            }
-            let pose = &o.pose;
-            if !(pose.translation.vector.iter().all(|v| v.is_finite())
-                && pose.rotation.coords.iter().all(|v| v.is_finite()))
-            {
-                return Err(Error::invalid_argument(
-                    "scene objects",
-                    format!("{}: `pose` must be finite, got {pose:?}", what()),
-                ));
-            }
-            if let Some(problem) = o.shape.problem() {
-                return Err(Error::invalid_argument(
-                    "scene objects",
-                    format!("{}: shape: {problem}", what()),
-                ));
-            }
-        }
-        Ok(())
+        self.objects.iter().try_for_each(SceneObject::validate)
     }
 
     /// The object with this id.
@@ -535,7 +558,7 @@ mod tests {
             assert!((3..=6).contains(&a.objects.len()));
             let (table, table_pose) = a.table();
             for (i, o) in a.objects.iter().enumerate() {
-                let (s, p) = o.shape_and_pose();
+                let (s, p) = o.shape_and_pose().expect("generated shapes are valid");
                 // resting on the table: touching it, not sunk into it
                 let aabb = s.as_ref().compute_aabb(&to_parry_pose(&p));
                 assert!(
@@ -555,7 +578,7 @@ mod tests {
                     .intersecting
                 );
                 for o2 in &a.objects[i + 1..] {
-                    let (s2, p2) = o2.shape_and_pose();
+                    let (s2, p2) = o2.shape_and_pose().expect("generated shapes are valid");
                     assert!(
                         !intersection_test(
                             &to_parry_pose(&p),
@@ -657,6 +680,33 @@ mod tests {
         });
         let err = scene.validate().expect_err("negative radius");
         assert!(err.to_string().contains("radius"), "{err}");
+        // what builds the object's parry shape refuses it instead of panicking in parry
+        let o = &scene.objects[0];
+        let p = Point3::new(0.0, 0.0, 0.1);
+        for err in [
+            o.shape_and_pose().map(|_| ()).expect_err("shape_and_pose"),
+            o.aabb().map(|_| ()).expect_err("aabb"),
+            o.top_center().map(|_| ()).expect_err("top_center"),
+            crate::distance_to_object(&scene, o.id, &p)
+                .map(|_| ())
+                .expect_err("distance"),
+            crate::resting_report(&scene)
+                .map(|_| ())
+                .expect_err("resting"),
+        ] {
+            assert!(
+                err.to_string().contains("object 0") && err.to_string().contains("radius"),
+                "{err}"
+            );
+        }
+        scene.objects[0].pose.translation.vector.x = f64::NAN;
+        scene.objects[0].shape = ObjectShape::primitive(Primitive::Sphere { radius: 0.02 });
+        let err = scene.objects[0].aabb().expect_err("NaN pose");
+        assert!(err.to_string().contains("`pose` must be finite"), "{err}");
+        assert_eq!(
+            crate::distance_to_object(&scene, 99, &p).expect("no such object"),
+            None
+        );
     }
 
     #[test]

@@ -159,10 +159,16 @@ impl ObjectShape {
 
     /// Each piece as a parry shape and its pose in the object frame.
     ///
-    /// # Panics
-    ///
-    /// If the shape fails [`ObjectShape::validate`] (parry refuses the piece).
-    pub fn parts(&self) -> Vec<(Isometry3<f64>, SharedShape)> {
+    /// # Errors
+    /// [`Error::InvalidArgument`] when the shape fails [`ObjectShape::validate`].
+    pub fn parts(&self) -> Result<Vec<(Isometry3<f64>, SharedShape)>> {
+        self.validate()?;
+        Ok(self.parts_unchecked())
+    }
+
+    /// [`ObjectShape::parts`] of a shape that passed [`ObjectShape::validate`] (parry
+    /// panics on a bad piece).
+    pub(crate) fn parts_unchecked(&self) -> Vec<(Isometry3<f64>, SharedShape)> {
         self.pieces
             .iter()
             .map(|p| {
@@ -174,12 +180,17 @@ impl ObjectShape {
 
     /// The parry shape of the union in the object frame.
     ///
-    /// # Panics
-    ///
-    /// If the shape fails [`ObjectShape::validate`] (parry refuses an empty compound or
-    /// a bad piece).
-    pub fn parry_shape(&self) -> SharedShape {
-        let parts = self.parts();
+    /// # Errors
+    /// [`Error::InvalidArgument`] when the shape fails [`ObjectShape::validate`].
+    pub fn parry_shape(&self) -> Result<SharedShape> {
+        self.validate()?;
+        Ok(self.parry_shape_unchecked())
+    }
+
+    /// [`ObjectShape::parry_shape`] of a shape that passed [`ObjectShape::validate`]
+    /// (parry panics on an empty compound or a bad piece).
+    pub(crate) fn parry_shape_unchecked(&self) -> SharedShape {
+        let parts = self.parts_unchecked();
         match parts.as_slice() {
             [(pose, shape)] if *pose == Isometry3::identity() => shape.clone(),
             _ => SharedShape::compound(
@@ -193,8 +204,24 @@ impl ObjectShape {
 
     /// Mass, centre of mass and inertia at `density` kg/m³ (overlaps counted twice; the
     /// library keeps them small).
-    pub fn mass_properties(&self, density: f64) -> MassProperties {
-        let mp = self.parry_shape().mass_properties(density);
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when the shape fails [`ObjectShape::validate`] or
+    /// `density` is not finite and > 0.
+    pub fn mass_properties(&self, density: f64) -> Result<MassProperties> {
+        if !(density.is_finite() && density > 0.0) {
+            return Err(Error::invalid_argument(
+                "density",
+                format!("must be finite and > 0 kg/m³ (water: 1000), got {density}"),
+            ));
+        }
+        self.validate()?;
+        Ok(self.mass_properties_unchecked(density))
+    }
+
+    /// [`ObjectShape::mass_properties`] of a shape that passed [`ObjectShape::validate`].
+    pub(crate) fn mass_properties_unchecked(&self, density: f64) -> MassProperties {
+        let mp = self.parry_shape_unchecked().mass_properties(density);
         let inertia = mp.reconstruct_inertia_matrix();
         MassProperties {
             mass: mp.mass(),
@@ -218,9 +245,13 @@ impl ObjectShape {
     }
 
     /// Whether an object-frame point is inside any piece.
-    pub fn contains(&self, p: &Point3<f64>) -> bool {
-        self.parry_shape()
-            .contains_point(&to_parry_pose(&Isometry3::identity()), to_parry_point(p))
+    ///
+    /// # Errors
+    /// [`Error::InvalidArgument`] when the shape fails [`ObjectShape::validate`].
+    pub fn contains(&self, p: &Point3<f64>) -> Result<bool> {
+        Ok(self
+            .parry_shape()?
+            .contains_point(&to_parry_pose(&Isometry3::identity()), to_parry_point(p)))
     }
 }
 
@@ -506,7 +537,7 @@ mod tests {
                 "{p:?}: {vol} vs {}",
                 p.volume()
             );
-            let mp = s.mass_properties(1000.0);
+            let mp = s.mass_properties(1000.0).expect("valid shape");
             assert!(
                 (mp.mass / (1000.0 * p.volume()) - 1.0).abs() < 1e-6,
                 "{p:?} mass"
@@ -563,6 +594,21 @@ mod tests {
         for (shape, field) in cases {
             let err = shape.validate().expect_err("invalid shape");
             assert!(err.to_string().contains(field), "{field}: {err}");
+            // what builds parry shapes refuses it the same way instead of panicking
+            let p = Point3::origin();
+            for err in [
+                shape.parts().map(|_| ()).expect_err("parts"),
+                shape.parry_shape().map(|_| ()).expect_err("parry_shape"),
+                shape.mass_properties(1000.0).map(|_| ()).expect_err("mass"),
+                shape.contains(&p).map(|_| ()).expect_err("contains"),
+            ] {
+                assert!(err.to_string().contains(field), "{field}: {err}");
+            }
+        }
+        let ok = cylinder(0.02, 0.05);
+        for density in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let err = ok.mass_properties(density).expect_err("density");
+            assert!(err.to_string().contains("density"), "{err}");
         }
     }
 
@@ -577,11 +623,11 @@ mod tests {
             }),
             Isometry3::translation(0.02, 0.0, 0.0),
         );
-        let mp = s.mass_properties(1000.0);
+        let mp = s.mass_properties(1000.0).expect("valid shape");
         assert!((mp.com.x - 0.01).abs() < 1e-9 && mp.com.y.abs() < 1e-9);
         assert!((mp.mass - 2.0 * 1000.0 * 8e-6).abs() < 1e-12);
-        assert!(s.contains(&Point3::new(0.02, 0.0, 0.0)));
-        assert!(!s.contains(&Point3::new(0.04, 0.0, 0.0)));
+        assert!(s.contains(&Point3::new(0.02, 0.0, 0.0)).expect("valid"));
+        assert!(!s.contains(&Point3::new(0.04, 0.0, 0.0)).expect("valid"));
         let hull = ObjectShape::convex(&s.trimesh().0).expect("hull");
         let (v, f) = hull.trimesh();
         assert!((mesh_volume(&v, &f) - 2.0 * 8e-6).abs() < 1e-12);

@@ -10,7 +10,7 @@ use tog_sim::{
 const TOLERANCE: f64 = 0.002;
 
 fn check(scene: &TabletopScene) {
-    let r = resting_report(scene);
+    let r = resting_report(scene).expect("valid scene");
     for (i, o) in scene.objects.iter().enumerate() {
         let (depth, with) = r.penetration[i];
         assert!(

@@ -383,7 +383,10 @@ mod tests {
         let n = shard.len();
         let msg = |r: Result<Batch>| r.map(|_| ()).expect_err("refused").to_string();
         let e = msg(make_batch(&shard, &targets, &[0, n], &device));
-        assert!(e.contains(&format!("patch {n} is past the {n} patches")), "{e}");
+        assert!(
+            e.contains(&format!("patch {n} is past the {n} patches")),
+            "{e}"
+        );
         let e = msg(make_batch(&shard, &targets[1..], &[0], &device));
         assert!(e.contains("one per patch"), "{e}");
         let max = crate::tognet::representation::MAX_OFFSET;
