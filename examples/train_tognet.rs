@@ -114,8 +114,9 @@ struct Args {
     /// Hold this many shards (scenes) in memory at a time instead of the whole set, for
     /// sets larger than memory (`tog_core::tognet::stream`): every epoch visits the shards
     /// in an order drawn from the seed, shuffles `N` of them together into batches and
-    /// reads the next `N` meanwhile, so about `2 N` shards are held. 0, the default,
-    /// holds the whole set and shuffles it as one (how the shipped weights were trained).
+    /// reads the next `N` meanwhile, so about `2 N` shards are held. 0, the default (or
+    /// an `N` of at least the number of shards), holds the whole set and shuffles it as
+    /// one, as the shipped weights were trained.
     #[arg(long, default_value_t = 0)]
     shards_in_memory: usize,
     /// Scenes held out of training (comma-separated ids); their shards are skipped.
@@ -503,11 +504,9 @@ fn main() -> Result<()> {
                     .collect(),
             };
             let labelled = all.labels.iter().filter(|l| !l.is_empty()).count();
-            (
-                Patches::Memory(all, BatchTargets::Augmented(&[])),
-                gb,
-                labelled,
-            )
+            // the targets need the anchors, refined below from `gb`
+            let none_yet = BatchTargets::Fixed(Vec::new());
+            (Patches::Memory(all, none_yet), gb, labelled)
         } else {
             let bar = common::progress(paths.len() as u64, "shards scanned")?;
             let (mut gb, mut labelled) = (Vec::new(), 0);

@@ -656,6 +656,11 @@ mod tests {
                 continue;
             };
             checked += 1;
+            // a scene whose object parry cannot build is refused, not a panic
+            let mut broken = scene.clone();
+            broken.objects[0].shape.pieces.clear();
+            let err = hand.intersects_scene(&broken).expect_err("no pieces");
+            assert!(err.to_string().contains("pieces"), "{err}");
             // above the table, 1 mm tolerance
             for part in &hand.parts {
                 let z = part.shape.compute_aabb(&to_parry_pose(&part.pose)).mins.z;

@@ -497,7 +497,7 @@ impl RegionShard {
     /// Reads a shard written by [`RegionShard::write`] (or by any tool that writes the
     /// same arrays).
     pub fn read(path: &Path) -> Result<Self> {
-        let raw = RawShard::read(path)?;
+        let raw = RawShard::read(path, true, true)?;
         let plane = raw.size * raw.size;
         let mut data = Vec::with_capacity(raw.len() * PATCH_CHANNELS * plane);
         for i in 0..raw.len() {
@@ -567,24 +567,41 @@ struct RawShard {
 
 impl RawShard {
     fn len(&self) -> usize {
-        self.centers.len()
+        self.source.len()
     }
 
-    fn read(path: &Path) -> Result<Self> {
-        let mut arrays = read_npz(path)?;
+    /// The arrays of a shard file: `rgb` only when asked for, `valid` and `centers`
+    /// only with `everything` (the others stay compressed; unread arrays are empty).
+    fn read(path: &Path, rgb: bool, everything: bool) -> Result<Self> {
+        let mut names = vec!["xyz", "source", "labels", "label_start", "params"];
+        if rgb || everything {
+            names.push("rgb");
+        }
+        if everything {
+            names.extend(["valid", "centers"]);
+        }
+        let mut arrays = if everything {
+            read_npz(path)?
+        } else {
+            read_npz_arrays(path, &names)?
+        };
         let bad = |reason: String| Error::format(path, reason);
+        let mut maybe = |name: &str| match names.contains(&name) {
+            true => take_array(&mut arrays, path, name).map(Some),
+            false => Ok(None),
+        };
+        let rgb = maybe("rgb")?;
+        let valid = maybe("valid")?;
+        let centers = maybe("centers")?;
         let mut take = |name: &str| take_array(&mut arrays, path, name);
-        let rgb = take("rgb")?;
         let xyz = take("xyz")?;
-        let valid = take("valid")?;
-        let centers = take("centers")?;
         let source = take("source")?;
         let labels = take("labels")?;
         let start = take("label_start")?;
         let params = parse_params(path, take("params")?)?;
-        let shape = rgb.shape.clone();
+        let shape = xyz.shape.clone();
         if shape.len() != 4 || shape[1] != 3 || shape[2] != shape[3] {
-            return Err(bad(format!("`rgb` must be [N, 3, S, S], got {shape:?}")));
+            return Err(bad(format!("`xyz` must be [N, 3, S, S], got {shape:?}")));
         }
         let (n, s) = (shape[0], shape[2]);
         if s != params.patch.size {
@@ -603,23 +620,33 @@ impl RawShard {
                 )))
             }
         };
-        expect(&xyz, &[n, 3, s, s], "xyz")?;
-        expect(&valid, &[n, s, s], "valid")?;
-        expect(&centers, &[n, 3], "centers")?;
+        if let Some(rgb) = &rgb {
+            expect(rgb, &[n, 3, s, s], "rgb")?;
+        }
+        if let Some(valid) = &valid {
+            expect(valid, &[n, s, s], "valid")?;
+        }
+        if let Some(centers) = &centers {
+            expect(centers, &[n, 3], "centers")?;
+        }
         expect(&source, &[n, 2], "source")?;
         let labels = parse_labels(path, &labels, &start, Some(n))?;
         let xyz = match xyz.data {
             NpyData::F32(v) => v,
             _ => xyz.to_f32(),
         };
-        let c = centers.to_f64();
         let src = source.to_f64();
         Ok(Self {
             size: s,
-            rgb: u8_data(path, rgb, "rgb")?,
+            rgb: rgb.map_or(Ok(Vec::new()), |a| u8_data(path, a, "rgb"))?,
             xyz,
-            valid: valid.to_bool(),
-            centers: c.chunks(3).map(|v| Point3::new(v[0], v[1], v[2])).collect(),
+            valid: valid.map_or_else(Vec::new, |a| a.to_bool()),
+            centers: centers.map_or_else(Vec::new, |a| {
+                a.to_f64()
+                    .chunks(3)
+                    .map(|v| Point3::new(v[0], v[1], v[2]))
+                    .collect()
+            }),
             source: src.chunks(2).map(|v| (v[0] as u32, v[1] as u32)).collect(),
             labels,
             params,
@@ -799,12 +826,14 @@ pub struct TrainingPatches {
 }
 
 impl TrainingPatches {
-    /// Reads the `channels` of a shard file written by [`RegionShard::write`].
+    /// Reads the `channels` of a shard file written by [`RegionShard::write`]; the arrays
+    /// training does not read (the validity mask, the centres, and RGB unless asked for)
+    /// are not inflated.
     ///
     /// # Errors
-    /// As [`RegionShard::read`].
+    /// As [`RegionShard::read`], for the arrays read.
     pub fn read(path: &Path, channels: PatchChannels) -> Result<Self> {
-        let raw = RawShard::read(path)?;
+        let raw = RawShard::read(path, channels.rgb, false)?;
         let plane = raw.size * raw.size;
         let xyz = if channels.xy {
             raw.xyz
