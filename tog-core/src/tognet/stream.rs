@@ -2,8 +2,9 @@
 //! time.
 //!
 //! [`super::dataset::TrainingPatches`] holds a whole training set: about 48 KiB a
-//! 64 × 64 patch without RGB, 768 patches a scene, so ~36 MiB a scene, and GraspNet-1Billion's
-//! 100 training scenes of 256 views each are far beyond a workstation's memory. A
+//! 64 × 64 patch without RGB, 768 patches a scene, so ~36 MiB a scene; GraspNet-1Billion's
+//! 100 training scenes of 256 views each (~150 GiB at 128 patches a view) are far beyond
+//! a workstation's memory. A
 //! `ShardStream` instead knows each shard's path and patch count (read once, with the
 //! labels, by [`ShardStream::open`]) and, every epoch, visits the shards in an order
 //! drawn from a seed, `group` shards at a time: the patches of one group are shuffled
@@ -223,7 +224,8 @@ fn load_group(
     Ok(all)
 }
 
-/// The group's prepared patches, as the background thread hands them over.
+/// What [`ShardStream::prefetch_with`] runs on each group's patches on the reading
+/// thread.
 type Prepare<T> = dyn Fn(TrainingPatches) -> Result<T> + Send + Sync;
 
 /// [`ShardStream::prefetch`]'s iterator: yields each group's patches (prepared, with
