@@ -35,7 +35,9 @@ use tog::core::burn::module::Module;
 use tog::core::burn::optim::{AdamWConfig, GradientsParams};
 use tog::core::io::graspnet::{GraspNetDataset, choose_targets};
 use tog::core::tognet::augment::PatchSymmetry;
-use tog::core::tognet::dataset::{HeadTargets, LabelTies, PatchChannels, TrainingPatches};
+use tog::core::tognet::dataset::{
+    HeadTargets, LabelTies, PatchChannels, RegionLabel, TrainingPatches,
+};
 use tog::core::tognet::stream::ShardStream;
 use tog::core::tognet::train::{
     LOSS_TERMS, LossWeights, load_checkpoint, losses, make_augmented_batch, make_batch,
@@ -287,6 +289,14 @@ fn validate(net: &TogNet, root: &Path, scenes: &[u32], views: usize) -> Result<f
     Ok(acc.summary().ap)
 }
 
+/// The (γ, β) of every label, which the anchors are refined from.
+fn orientations(labels: &[Vec<RegionLabel>]) -> impl Iterator<Item = (f64, f64)> + '_ {
+    labels
+        .iter()
+        .flatten()
+        .map(|l| (l.grasp.gamma, l.grasp.beta))
+}
+
 /// Where the batches' patches come from, decided once per run.
 enum Patches {
     /// The whole set in memory, one shuffle an epoch.
@@ -496,12 +506,7 @@ fn main() -> Result<()> {
             let all = load_shards(&paths, channels)?;
             let gb: Vec<(f64, f64)> = match &state {
                 Some(_) => Vec::new(),
-                None => all
-                    .labels
-                    .iter()
-                    .flatten()
-                    .map(|l| (l.grasp.gamma, l.grasp.beta))
-                    .collect(),
+                None => orientations(&all.labels).collect(),
             };
             let labelled = all.labels.iter().filter(|l| !l.is_empty()).count();
             // the targets need the anchors, refined below from `gb`
@@ -516,12 +521,7 @@ fn main() -> Result<()> {
                 args.shards_in_memory,
                 |_, labels| {
                     if state.is_none() {
-                        gb.extend(
-                            labels
-                                .iter()
-                                .flatten()
-                                .map(|l| (l.grasp.gamma, l.grasp.beta)),
-                        );
+                        gb.extend(orientations(labels));
                     }
                     labelled += labels.iter().filter(|l| !l.is_empty()).count();
                     bar.inc(1);
@@ -585,10 +585,7 @@ fn main() -> Result<()> {
             )
         }
         Patches::Stream(stream) => {
-            let per_patch = (if channels.rgb { 3 } else { 0 }
-                + 4 * if channels.xy { 3 } else { 1 })
-                * params.patch.size
-                * params.patch.size;
+            let per_patch = channels.bytes_per_pixel() * params.patch.size * params.patch.size;
             let mut lens = stream.shard_lens().to_vec();
             lens.sort_unstable_by(|a, b| b.cmp(a));
             let most: usize = lens.iter().take(2 * args.shards_in_memory).sum();

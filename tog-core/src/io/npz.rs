@@ -657,6 +657,16 @@ fn read_members(b: &[u8]) -> std::result::Result<Vec<(String, Vec<u8>)>, String>
         .collect()
 }
 
+/// Whether a directory entry is a folder rather than a member.
+fn is_directory(e: &Entry) -> bool {
+    e.name.ends_with('/') && e.size == 0
+}
+
+/// A member's array name: its name without ".npy".
+fn member_key(name: &str) -> &str {
+    name.strip_suffix(".npy").unwrap_or(name)
+}
+
 /// The arrays of an archive whose key (the member name without ".npy") `wanted` accepts;
 /// the other members are not inflated.
 fn parse_archive(
@@ -665,10 +675,7 @@ fn parse_archive(
 ) -> std::result::Result<BTreeMap<String, NpyArray>, String> {
     let mut arrays = BTreeMap::new();
     for e in read_directory(b)? {
-        if e.name.ends_with('/') && e.size == 0 {
-            continue; // a directory entry
-        }
-        if !wanted(e.name.strip_suffix(".npy").unwrap_or(&e.name)) {
+        if is_directory(&e) || !wanted(member_key(&e.name)) {
             continue;
         }
         let data = member_data(b, &e)?;
@@ -728,8 +735,8 @@ fn archive_keys(b: &[u8]) -> Vec<String> {
     let mut keys: Vec<String> = read_directory(b)
         .map(|d| {
             d.iter()
-                .filter(|e| !(e.name.ends_with('/') && e.size == 0))
-                .map(|e| e.name.strip_suffix(".npy").unwrap_or(&e.name).to_owned())
+                .filter(|e| !is_directory(e))
+                .map(|e| member_key(&e.name).to_owned())
                 .collect()
         })
         .unwrap_or_default();

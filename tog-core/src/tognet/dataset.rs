@@ -29,7 +29,7 @@ use super::representation::{
 use crate::error::{Error, Result};
 use crate::frame::RgbdFrame;
 use crate::grasp::{Grasp, GraspSet};
-use crate::io::npz::{NpyArray, NpyData, read_npz, read_npz_arrays, write_npz};
+use crate::io::npz::{NpyArray, NpyData, read_npz_arrays, write_npz};
 use crate::patch::{PATCH_CHANNELS, PatchParams, crop_patches};
 
 /// The graspnet depth every label is moved to, and every prediction decoded with, metres.
@@ -580,15 +580,13 @@ impl RawShard {
         if everything {
             names.extend(["valid", "centers"]);
         }
-        let mut arrays = if everything {
-            read_npz(path)?
-        } else {
-            read_npz_arrays(path, &names)?
-        };
+        let mut arrays = read_npz_arrays(path, &names)?;
         let bad = |reason: String| Error::format(path, reason);
-        let mut maybe = |name: &str| match names.contains(&name) {
-            true => take_array(&mut arrays, path, name).map(Some),
-            false => Ok(None),
+        let mut maybe = |name: &str| {
+            names
+                .contains(&name)
+                .then(|| take_array(&mut arrays, path, name))
+                .transpose()
         };
         let rgb = maybe("rgb")?;
         let valid = maybe("valid")?;
@@ -757,6 +755,11 @@ impl PatchChannels {
     /// Channels held per pixel.
     pub fn count(self) -> usize {
         1 + 3 * usize::from(self.rgb) + 2 * usize::from(self.xy)
+    }
+
+    /// Bytes a [`TrainingPatches`] holds per pixel: RGB as bytes, X, Y and Z as `f32`.
+    pub fn bytes_per_pixel(self) -> usize {
+        3 * usize::from(self.rgb) + std::mem::size_of::<f32>() * (1 + 2 * usize::from(self.xy))
     }
 }
 
@@ -1232,6 +1235,7 @@ pub(crate) mod tests {
             assert_eq!(lean.labels, back.labels);
             assert_eq!(lean.source, back.source);
             assert_eq!(lean.patch_bytes(), n * 16 * bytes_a_pixel, "{channels:?}");
+            assert_eq!(channels.bytes_per_pixel(), bytes_a_pixel, "{channels:?}");
             for i in 0..n {
                 let (mut a, mut b) = (Vec::new(), Vec::new());
                 back.extend_patch(i, &mut a);
